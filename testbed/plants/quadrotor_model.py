@@ -129,7 +129,7 @@ def full_dynamics(params: QuadrotorParams, features: QuadFeatures = QuadFeatures
 
 
 def hover_state(params: QuadrotorParams, features: QuadFeatures = QuadFeatures(), *,
-                position=(0.0, 0.0, 1.0)) -> np.ndarray:
+                position=(0.0, 0.0, 2.0)) -> np.ndarray:
     """Equilibrium state at ``position`` [m]: level, at rest, rotors at hover speed.
 
     With the payload, it hangs at rest below the hook with the cable stretched by m_L g / k,
