@@ -57,9 +57,11 @@ class AllocationConfig:
     #   (T [N], τ_x, τ_y, τ_z [N m]); W of (56), Table IV
     dt: float = 0.004                   # s, INDI period Δt of the G2 finite difference (250 Hz)
     rotor_acceleration_term: bool = True  # include G2 Δt⁻¹ (ω - ω_prev)
-    max_iterations: int = 20            # Newton / Gauss-Newton iterations (each)
-    speed_tolerance: float = 1e-3       # rad/s, stop when the step in ω is below this
-    linearisation_floor: float = 0.05   # fraction of ω_max: ω below it is linearised at it
+    max_newton_iterations: int = 8      # exact path (feasible wrench)
+    max_gauss_newton_iterations: int = 10  # saturated path
+    speed_tolerance: float = 1e-3       # rad/s, stop when the Gauss-Newton step is below this
+    linearisation_floor: float = 0.05   # fraction of ω_max: d(c_t ω²)/dω is taken at ω >= this,
+    #   so a rotor at ω = 0 still sees its thrust authority (0 would be a spurious stationary point)
     nonfinite_policy: Literal["raise", "hold"] = "raise"
 
     def __post_init__(self) -> None:
@@ -68,8 +70,10 @@ class AllocationConfig:
                                "(T, τ_x, τ_y, τ_z)")
         if not self.dt > 0:
             raise TestbedError(f"AllocationConfig.dt must be > 0 s, got {self.dt!r}")
-        if self.max_iterations < 1:
-            raise TestbedError("AllocationConfig.max_iterations must be >= 1")
+        if self.max_newton_iterations < 1 or self.max_gauss_newton_iterations < 1:
+            raise TestbedError("AllocationConfig iteration limits must be >= 1")
+        if not 0 < self.linearisation_floor < 1:
+            raise TestbedError("AllocationConfig.linearisation_floor must be in (0, 1)")
         if self.nonfinite_policy not in ("raise", "hold"):
             raise TestbedError("AllocationConfig.nonfinite_policy must be 'raise' or 'hold'")
 
@@ -100,10 +104,12 @@ class RotorAllocator:
         self._G1 = params.G1
         self._K = params.G2 / config.dt if config.rotor_acceleration_term else np.zeros((4, 4))
         self._sqrt_w = np.sqrt(np.asarray(config.weights, dtype=float))
-        self._u_lo = np.full(4, params.thrust_min)
-        self._u_hi = np.full(4, params.thrust_max)
+        self._ct = params.thrust_coeff
         self._w_lo = params.rotor_speed_min
         self._w_hi = params.rotor_speed_max
+        self._w_lo_v = np.full(4, self._w_lo)
+        self._w_hi_v = np.full(4, self._w_hi)
+        self._w_floor = config.linearisation_floor * self._w_hi
         self._omega_prev = np.full(4, params.hover_rotor_speed)
 
     # ---------------------------------------------------------------- state
@@ -120,22 +126,24 @@ class RotorAllocator:
         return self._omega_prev.copy()
 
     # ---------------------------------------------------------------- model
-    def _omega_of(self, u: np.ndarray) -> np.ndarray:
-        return np.sqrt(np.maximum(u, 0.0) / self.params.thrust_coeff)
-
     def predicted_wrench(self, *, omega: np.ndarray, omega_prev: np.ndarray) -> np.ndarray:
         """``G1 c_t ω∘² + G2 Δt⁻¹ (ω - ω_prev)``, shape (4,) [N, N m]."""
         omega = np.asarray(omega, dtype=float)
-        return self._G1 @ (self.params.thrust_coeff * omega ** 2) + self._K @ (omega - omega_prev)
+        return self._G1 @ (self._ct * omega * omega) + self._K @ (omega - omega_prev)
 
-    def _jacobian(self, u: np.ndarray) -> np.ndarray:
-        """d(wrench)/du at u, (4, 4); dω/du is evaluated no lower than the floor speed."""
-        w_floor = self.config.linearisation_floor * self._w_hi
-        omega = np.maximum(self._omega_of(u), w_floor)
-        return self._G1 + self._K / (2.0 * self.params.thrust_coeff * omega)
+    def _residual(self, omega: np.ndarray, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
+        return target - self._G1 @ (self._ct * omega * omega) - self._K @ (omega - w_prev)
+
+    def _jacobian(self, omega: np.ndarray) -> np.ndarray:
+        """d(wrench)/dω, (4, 4): ``G1 diag(2 c_t ω) + G2/Δt``, with ω floored (see config)."""
+        return self._G1 * (2.0 * self._ct * np.maximum(omega, self._w_floor)) + self._K
 
     def _cost(self, r: np.ndarray) -> float:
-        return float(np.sum((self._sqrt_w * r) ** 2))
+        sr = self._sqrt_w * r
+        return float(sr @ sr)
+
+    def _inside(self, omega: np.ndarray, *, margin: float = 0.0) -> bool:
+        return bool(np.all(omega >= self._w_lo - margin) and np.all(omega <= self._w_hi + margin))
 
     # ---------------------------------------------------------------- solve
     def allocate(self, *, thrust: float, torque: np.ndarray,
@@ -143,80 +151,73 @@ class RotorAllocator:
         """Rotor speeds for the collective thrust ``thrust`` [N] and body torque ``torque`` (3,)
         [N m]. ``omega_prev`` (4,) [rad/s] overrides the remembered previous command."""
         t0 = time.perf_counter()
-        target = np.concatenate([[thrust], np.asarray(torque, dtype=float).reshape(3)]).astype(float)
+        target = np.array([thrust, *np.asarray(torque, dtype=float).reshape(3)], dtype=float)
         w_prev = self._omega_prev if omega_prev is None else np.asarray(omega_prev, dtype=float)
         if not (np.all(np.isfinite(target)) and np.all(np.isfinite(w_prev))):
             return self._nonfinite(target, w_prev, t0)
         w_prev = w_prev.reshape(4)
+        start = np.clip(w_prev, self._w_lo, self._w_hi)
 
-        u, path, iterations = self._solve_exact(target, w_prev)
-        if u is None:
-            u, iterations_b = self._solve_bounded(target, w_prev)
-            path, iterations = "bounded", iterations + iterations_b
+        omega, iterations = self._newton(start, target, w_prev)
+        path = "exact"
+        if omega is None:
+            omega, it_gn = self._gauss_newton(start, target, w_prev)
+            path, iterations = "bounded", iterations + it_gn
 
-        omega = np.clip(self._omega_of(np.clip(u, self._u_lo, self._u_hi)), self._w_lo, self._w_hi)
+        omega = np.clip(omega, self._w_lo, self._w_hi)
         self._omega_prev = omega
         return self._result(omega, target, w_prev, status="ok", path=path,
                             iterations=iterations, t0=t0)
 
-    def _residual(self, u: np.ndarray, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
-        return target - self._G1 @ u - self._K @ (self._omega_of(u) - w_prev)
+    def _newton(self, omega: np.ndarray, target: np.ndarray, w_prev: np.ndarray):
+        """Newton on r(ω) = 0 (4x4 solves); (root, iterations) if it converges inside the box,
+        else (None, iterations)."""
+        margin = 0.05 * self._w_hi
+        tol = 1e-9 * self._w_hi
+        for it in range(1, self.config.max_newton_iterations + 1):
+            step = np.linalg.solve(self._jacobian(omega), self._residual(omega, target, w_prev))
+            omega = omega + step
+            if it >= 2 and not self._inside(omega, margin=margin):
+                return None, it  # Newton converges fast from nearby: this root is outside
+            if np.max(np.abs(step)) < tol:
+                return (omega, it) if self._inside(omega) else (None, it)
+        return None, self.config.max_newton_iterations
 
-    def _solve_exact(self, target: np.ndarray, w_prev: np.ndarray):
-        """Newton on r(u) = 0 from the G2-free solution; returns (u, "exact", iterations) if
-        it converges to a root inside the box, else (None, "", iterations)."""
-        u = np.linalg.solve(self._G1, target)
-        if not np.any(self._K):
-            return (u, "exact", 1) if self._inside(u) else (None, "", 1)
-        margin = 0.1 * (self.params.thrust_max - self.params.thrust_min)
-        for it in range(1, self.config.max_iterations + 1):
-            if it > 2 and not self._inside(u, margin=margin):
-                return None, "", it  # Newton converges fast from inside: the root is outside
-            u_pos = np.maximum(u, 0.0)
-            step = np.linalg.solve(self._jacobian(u_pos), self._residual(u_pos, target, w_prev))
-            u = u_pos + step
-            if np.max(np.abs(step)) < 1e-10 * self.params.thrust_max:
-                return (u, "exact", it) if self._inside(u) else (None, "", it)
-        return None, "", self.config.max_iterations
-
-    def _inside(self, u: np.ndarray, *, margin: float = 0.0) -> bool:
-        return bool(np.all(u >= self._u_lo - margin) and np.all(u <= self._u_hi + margin))
-
-    def _solve_bounded(self, target: np.ndarray, w_prev: np.ndarray) -> tuple[np.ndarray, int]:
-        """Gauss-Newton with bounded linear least-squares sub-problems and a backtracking
-        line search on the true cost."""
+    def _gauss_newton(self, omega: np.ndarray, target: np.ndarray,
+                      w_prev: np.ndarray) -> tuple[np.ndarray, int]:
+        """Gauss-Newton in ω: each step a bounded linear least-squares problem (BVLS, or the
+        previous active set when it passes the KKT test), then a backtracking line search on
+        the true cost. Convex combinations of box points stay in the box, and every accepted
+        step lowers the cost."""
         S = self._sqrt_w
-        u = self.params.thrust_coeff * np.clip(w_prev, self._w_lo, self._w_hi) ** 2
-        r = self._residual(u, target, w_prev)
+        r = self._residual(omega, target, w_prev)
         cost = self._cost(r)
         active = None
         it = 0
-        for it in range(1, self.config.max_iterations + 1):
-            J = self._jacobian(u)
-            u_lin, active = self._box_lsq(S[:, None] * J, S * (r + J @ u), active)
+        for it in range(1, self.config.max_gauss_newton_iterations + 1):
+            J = self._jacobian(omega)
+            w_gn, active = self._box_lsq(S[:, None] * J, S * (r + J @ omega), active)
             alpha, cost_new = 1.0, np.inf
-            while alpha >= 1e-3:
-                u_new = u + alpha * (u_lin - u)
-                r_new = self._residual(u_new, target, w_prev)
+            while alpha >= 1e-2:
+                w_new = omega + alpha * (w_gn - omega)
+                r_new = self._residual(w_new, target, w_prev)
                 cost_new = self._cost(r_new)
                 if cost_new <= cost:
                     break
                 alpha *= 0.5
-            if cost_new > cost:  # no descent along the GN direction: u is stationary
+            if cost_new > cost:  # no descent along the GN direction: stationary
                 break
-            d_omega = np.max(np.abs(self._omega_of(u_new) - self._omega_of(u)))
-            decrease = cost - cost_new
-            u, r, cost = u_new, r_new, cost_new
-            if (d_omega < self.config.speed_tolerance or decrease <= 1e-12 * (1.0 + cost)
-                    or not np.any(self._K)):
+            d_omega = np.max(np.abs(w_new - omega))
+            omega, r, cost = w_new, r_new, cost_new
+            if d_omega < self.config.speed_tolerance:
                 break
-        return u, it
+        return omega, it
 
     def _box_lsq(self, A: np.ndarray, y: np.ndarray, active: np.ndarray | None):
-        """min ||A x - y|| on the thrust box. ``active`` (4,) in {-1, 0, +1} (at lower bound,
+        """min ||A x - y|| on the rotor-speed box. ``active`` (4,) in {-1, 0, +1} (at lower bound,
         free, at upper bound) is a guess: if the reduced solution with that active set meets
         the KKT conditions it is the (convex) optimum; otherwise BVLS solves it."""
-        lo, hi = self._u_lo, self._u_hi
+        lo, hi = self._w_lo_v, self._w_hi_v
         if active is None:
             x0 = np.linalg.lstsq(A, y, rcond=None)[0]
             active = np.where(x0 < lo, -1, np.where(x0 > hi, 1, 0))
@@ -252,7 +253,7 @@ class RotorAllocator:
             "solve_time_s": time.perf_counter() - t0,
         }
         info["n_saturated"] = int(np.sum(info["saturated_low"]) + np.sum(info["saturated_high"]))
-        return AllocationResult(omega=omega, thrusts=self.params.thrust_coeff * omega ** 2,
+        return AllocationResult(omega=omega, thrusts=self._ct * omega ** 2,
                                 wrench=wrench, residual=residual, info=info)
 
     def _nonfinite(self, target: np.ndarray, w_prev: np.ndarray, t0: float) -> AllocationResult:

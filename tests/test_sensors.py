@@ -1,0 +1,90 @@
+"""Sensor sampling, delay, noise and the streaming Butterworth filter."""
+import numpy as np
+import pytest
+from scipy import signal
+
+from testbed.core import TestbedError
+from testbed.sensors import (ButterworthFilter, ChannelSpec, SensorSuite, SensorSuiteConfig,
+                             steps_per_period)
+
+
+def _ideal(k):
+    return {"a": np.array([np.sin(0.05 * k), k * 1.0]), "b": np.array([2.0 * k])}
+
+
+def _run(suite, n):
+    out = []
+    for k in range(n):
+        if suite.needs_reading(k):
+            suite.capture(k, _ideal(k))
+        if suite.measurement_due(k):
+            out.append((k, suite.measure(k)))
+    return out
+
+
+def test_streaming_filter_equals_scipy_sosfilt(rng):
+    x = rng.standard_normal((400, 3)) + 5.0
+    f = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=2, dim=3)
+    ours = np.array([f(xi) for xi in x])
+    zi = signal.sosfilt_zi(f.sos)[:, :, None] * x[0][None, None, :]
+    ref, _ = signal.sosfilt(f.sos, x, axis=0, zi=zi)
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-12)
+    # and it is a low-pass with unit DC gain: a constant passes unchanged
+    g = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, dim=1)
+    assert all(g(np.array([3.0]))[0] == pytest.approx(3.0, abs=1e-12) for _ in range(50))
+
+
+def test_filter_attenuates_above_cutoff():
+    fs = 250.0
+    f = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=fs, dim=1)
+    t = np.arange(2000) / fs
+    y = np.array([f(np.array([np.sin(2 * np.pi * 100.0 * ti)]))[0] for ti in t])
+    # second-order Butterworth at 100 Hz (bilinear, fs = 250 Hz): |H| well below 0.1
+    assert np.abs(y[500:]).max() < 0.1
+
+
+def test_delay_is_exactly_the_requested_physics_steps():
+    cfg = SensorSuiteConfig((ChannelSpec("a", 2, delay_s=0.004), ChannelSpec("b", 1)), rate_hz=250.0,
+                            filter_cutoff_hz=None)
+    out = _run(SensorSuite(cfg, physics_dt=0.002, rng=np.random.default_rng(0)), 40)
+    for k, m in out[2:]:
+        assert m.raw["a"][1] == k - 2        # 4 ms = 2 physics steps late
+        assert m.raw["b"][0] == 2.0 * k      # undelayed channel
+
+
+def test_slow_channel_is_sampled_and_held():
+    cfg = SensorSuiteConfig((ChannelSpec("a", 2, rate_hz=50.0), ChannelSpec("b", 1)), rate_hz=250.0,
+                            filter_cutoff_hz=None)
+    out = _run(SensorSuite(cfg, physics_dt=0.002, rng=np.random.default_rng(0)), 60)
+    for k, m in out:
+        assert m.raw["a"][1] == (k // 10) * 10   # 50 Hz = every 10 physics steps, held between
+
+
+def test_noise_is_seeded_and_has_the_requested_std():
+    cfg = SensorSuiteConfig((ChannelSpec("a", 2, noise_std=(0.1, 0.0)), ChannelSpec("b", 1)), rate_hz=250.0,
+                            filter_cutoff_hz=None)
+    runs = [[m.raw["a"] - _ideal(k)["a"] for k, m in _run(SensorSuite(cfg, physics_dt=0.002,
+                                                                      rng=np.random.default_rng(s)), 8000)]
+            for s in (1, 1, 2)]
+    a, b, c = (np.array(r) for r in runs)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert a[:, 0].std() == pytest.approx(0.1, rel=0.05)
+    assert np.all(a[:, 1] == 0.0)
+
+
+def test_rates_that_do_not_fit_the_physics_step_are_refused():
+    with pytest.raises(TestbedError, match="not the physics rate"):
+        steps_per_period(300.0, 0.002, what="sensor rate")
+    with pytest.raises(TestbedError, match="whole number of physics steps"):
+        SensorSuite(SensorSuiteConfig((ChannelSpec("a", 1, delay_s=0.003),), rate_hz=250.0),
+                    physics_dt=0.002, rng=np.random.default_rng(0))
+
+
+def test_unknown_channel_names_are_refused():
+    cfg = SensorSuiteConfig((ChannelSpec("nope", 1),), rate_hz=250.0)
+    suite = SensorSuite(cfg, physics_dt=0.002, rng=np.random.default_rng(0))
+    with pytest.raises(TestbedError, match="no sensor channel 'nope'"):
+        suite.capture(0, _ideal(0))
+    with pytest.raises(TestbedError, match="unknown sensor channel"):
+        cfg.with_noise(gyro=0.1)
