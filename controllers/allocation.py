@@ -10,24 +10,28 @@ saturation the yaw torque is given up before thrust and tilt. ``ω_prev`` is the
 command and ``Δt`` the INDI period: ``G2 Δt⁻¹ (ω - ω_prev)`` is the rotor-acceleration
 (yaw) torque.
 
-Solver: the problem is posed in thrust space, where the G1 part is linear and the rotor
-bounds are the box ``[u_min, u_max]`` of SPEC §2, and only the G2 term (yaw row) is
-nonlinear through ``ω = sqrt(u / c_t)``.
+Solver (pure numpy/scipy):
 
-1. *Feasible wrench* (the usual case): Newton on ``r(u) = 0`` with 4x4 solves; if the root
-   lies inside the box it is the exact answer (zero residual). Without G2 this is one solve.
-2. *Saturation*: Gauss-Newton, each step a bounded linear least-squares problem solved by
-   ``scipy.optimize.lsq_linear(method="bvls")`` on the G2 term linearised at the current
-   iterate, with a backtracking line search on the true cost (convex combinations of
-   box points stay in the box).
+1. *Exact path* (wrench attainable inside the box, the usual case). The T, τ_x, τ_y rows of
+   G1 have the yaw pattern ``s`` as null vector, so the thrusts meeting them are
+   ``u = u_a + λ s``, ``u_a = G1⁻¹ [T, τ_x, τ_y, 0]``; along that line the yaw row (G1 and
+   G2 terms) is strictly increasing in λ and the box is an interval of λ. (56) then reduces
+   to one monotone scalar root, found with ``scipy.optimize.brentq``: zero residual.
+2. *Saturated path*. Gauss-Newton in ω (the G2 term is linear in ω, the G1 term quadratic):
+   each step is a bounded linear least-squares problem, solved by
+   ``scipy.optimize.lsq_linear(method="bvls")`` unless the previous step's active set passes
+   the KKT test; a backtracking line search on the true cost keeps every iterate in the box
+   and the cost decreasing. (56) is not convex (G2 is linear in ω, G1 quadratic), so this is
+   a local solution, as with the thesis' MATLAB SQP; on stress tests it is within about 3 %
+   of the best of several ``least_squares`` runs.
 
 The returned speeds are clipped to ``[ω_min, ω_max]`` as a last guard against rounding, so
 they never leave the bounds. Non-finite inputs raise :class:`NonFiniteAllocationInput` by
 default; with ``nonfinite_policy="hold"`` the previous command (clipped; hover speed if
 that is unusable) is returned instead, flagged ``info["status"] == "nonfinite_input"``.
 
-Measured cost on this project's 2-core box (bench in tests/test_allocation.py docstring):
-about 25-40 µs per call on the exact path and 0.3-1.2 ms per call under saturation.
+Cost per call (Python 3.11, numpy 2.4, scipy 1.17, on a shared 2-core box): see
+``tests/test_allocation.py::test_timing_report``; roughly 0.1 ms exact, 0.5-2 ms saturated.
 """
 from __future__ import annotations
 
@@ -37,10 +41,10 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.optimize import lsq_linear
+from scipy.optimize import brentq, lsq_linear
 
 from testbed.core import TestbedError
-from testbed.plants.quadrotor_params import QuadrotorParams
+from testbed.plants.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
 
 logger = logging.getLogger(__name__)
 
@@ -57,9 +61,8 @@ class AllocationConfig:
     #   (T [N], τ_x, τ_y, τ_z [N m]); W of (56), Table IV
     dt: float = 0.004                   # s, INDI period Δt of the G2 finite difference (250 Hz)
     rotor_acceleration_term: bool = True  # include G2 Δt⁻¹ (ω - ω_prev)
-    max_newton_iterations: int = 8      # exact path (feasible wrench)
     max_gauss_newton_iterations: int = 10  # saturated path
-    speed_tolerance: float = 1e-3       # rad/s, stop when the Gauss-Newton step is below this
+    speed_tolerance: float = 0.05       # rad/s, stop when the Gauss-Newton step is below this
     linearisation_floor: float = 0.05   # fraction of ω_max: d(c_t ω²)/dω is taken at ω >= this,
     #   so a rotor at ω = 0 still sees its thrust authority (0 would be a spurious stationary point)
     nonfinite_policy: Literal["raise", "hold"] = "raise"
@@ -70,7 +73,7 @@ class AllocationConfig:
                                "(T, τ_x, τ_y, τ_z)")
         if not self.dt > 0:
             raise TestbedError(f"AllocationConfig.dt must be > 0 s, got {self.dt!r}")
-        if self.max_newton_iterations < 1 or self.max_gauss_newton_iterations < 1:
+        if self.max_gauss_newton_iterations < 1:
             raise TestbedError("AllocationConfig iteration limits must be >= 1")
         if not 0 < self.linearisation_floor < 1:
             raise TestbedError("AllocationConfig.linearisation_floor must be in (0, 1)")
@@ -110,6 +113,8 @@ class RotorAllocator:
         self._w_lo_v = np.full(4, self._w_lo)
         self._w_hi_v = np.full(4, self._w_hi)
         self._w_floor = config.linearisation_floor * self._w_hi
+        self._G1_inv = np.linalg.inv(self._G1)
+        self._spin = ROTOR_SPIN_SIGNS.astype(float)
         self._omega_prev = np.full(4, params.hover_rotor_speed)
 
     # ---------------------------------------------------------------- state
@@ -142,9 +147,6 @@ class RotorAllocator:
         sr = self._sqrt_w * r
         return float(sr @ sr)
 
-    def _inside(self, omega: np.ndarray, *, margin: float = 0.0) -> bool:
-        return bool(np.all(omega >= self._w_lo - margin) and np.all(omega <= self._w_hi + margin))
-
     # ---------------------------------------------------------------- solve
     def allocate(self, *, thrust: float, torque: np.ndarray,
                  omega_prev: np.ndarray | None = None) -> AllocationResult:
@@ -156,32 +158,63 @@ class RotorAllocator:
         if not (np.all(np.isfinite(target)) and np.all(np.isfinite(w_prev))):
             return self._nonfinite(target, w_prev, t0)
         w_prev = w_prev.reshape(4)
-        start = np.clip(w_prev, self._w_lo, self._w_hi)
 
-        omega, iterations = self._newton(start, target, w_prev)
+        omega, iterations = self._solve_exact(target, w_prev)
         path = "exact"
         if omega is None:
-            omega, it_gn = self._gauss_newton(start, target, w_prev)
-            path, iterations = "bounded", iterations + it_gn
+            omega, iterations = self._gauss_newton(self._start(target, w_prev), target, w_prev)
+            path = "bounded"
 
         omega = np.clip(omega, self._w_lo, self._w_hi)
         self._omega_prev = omega
         return self._result(omega, target, w_prev, status="ok", path=path,
                             iterations=iterations, t0=t0)
 
-    def _newton(self, omega: np.ndarray, target: np.ndarray, w_prev: np.ndarray):
-        """Newton on r(ω) = 0 (4x4 solves); (root, iterations) if it converges inside the box,
-        else (None, iterations)."""
-        margin = 0.05 * self._w_hi
-        tol = 1e-9 * self._w_hi
-        for it in range(1, self.config.max_newton_iterations + 1):
-            step = np.linalg.solve(self._jacobian(omega), self._residual(omega, target, w_prev))
-            omega = omega + step
-            if it >= 2 and not self._inside(omega, margin=margin):
-                return None, it  # Newton converges fast from nearby: this root is outside
-            if np.max(np.abs(step)) < tol:
-                return (omega, it) if self._inside(omega) else (None, it)
-        return None, self.config.max_newton_iterations
+    def _lambda_interval(self, u_a: np.ndarray) -> tuple[float, float]:
+        """λ range keeping ``u_a + λ s`` in the thrust box (empty if lo > hi)."""
+        s = self._spin
+        ends_a = s * (self.params.thrust_min - u_a)
+        ends_b = s * (self.params.thrust_max - u_a)
+        return float(np.max(np.minimum(ends_a, ends_b))), float(np.min(np.maximum(ends_a, ends_b)))
+
+    def _yaw_mismatch(self, lam: float, u_a: np.ndarray, yaw: float, w_prev: np.ndarray) -> float:
+        """Yaw-row residual (model minus demand) along ``u = u_a + λ s``: increasing in λ."""
+        u = np.maximum(u_a + lam * self._spin, 0.0)
+        omega = np.sqrt(u / self._ct)
+        return float(self._G1[3] @ u + self._K[3] @ (omega - w_prev) - yaw)
+
+    def _solve_exact(self, target: np.ndarray, w_prev: np.ndarray):
+        """Exact solution when one exists in the box, else (None, 0).
+
+        The T, τ_x, τ_y rows of G1 have the yaw pattern ``s`` as null vector, so every thrust
+        vector meeting them is ``u = u_a + λ s`` with ``u_a = G1⁻¹ [T, τ_x, τ_y, 0]``; on that
+        line the yaw row is strictly increasing in λ, and the box is an interval of λ. The
+        problem is thus one monotone scalar root, found by Brent's method."""
+        u_a = self._G1_inv[:, :3] @ target[:3]
+        lam_lo, lam_hi = self._lambda_interval(u_a)
+        if lam_lo > lam_hi:
+            return None, 0
+        args = (u_a, target[3], w_prev)
+        f_lo, f_hi = self._yaw_mismatch(lam_lo, *args), self._yaw_mismatch(lam_hi, *args)
+        if f_lo > 0.0 or f_hi < 0.0:
+            return None, 0
+        if f_lo == 0.0 or f_hi == 0.0:
+            lam = lam_lo if f_lo == 0.0 else lam_hi
+            iterations = 0
+        else:
+            lam, res = brentq(self._yaw_mismatch, lam_lo, lam_hi, args=args, xtol=1e-14,
+                              rtol=4 * np.finfo(float).eps, full_output=True)
+            iterations = res.iterations
+        u = np.clip(u_a + lam * self._spin, self.params.thrust_min, self.params.thrust_max)
+        return np.sqrt(u / self._ct), iterations
+
+    def _start(self, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
+        """Gauss-Newton start: the cheaper of the previous command and the box projection of
+        the G2-free solution ``G1⁻¹ [T, τ]``."""
+        u_free = np.clip(self._G1_inv @ target, self.params.thrust_min, self.params.thrust_max)
+        candidates = (np.clip(w_prev, self._w_lo, self._w_hi), np.sqrt(u_free / self._ct))
+        costs = [self._cost(self._residual(c, target, w_prev)) for c in candidates]
+        return candidates[int(np.argmin(costs))]
 
     def _gauss_newton(self, omega: np.ndarray, target: np.ndarray,
                       w_prev: np.ndarray) -> tuple[np.ndarray, int]:

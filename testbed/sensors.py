@@ -150,11 +150,15 @@ class SensorSuite:
                 spec, period, delay,
                 np.broadcast_to(np.asarray(spec.noise_std, float), (spec.dim,)).copy(),
                 np.broadcast_to(np.asarray(spec.bias, float), (spec.dim,)).copy())
-        self._filters = {name: (None if config.filter_cutoff_hz is None else
-                                ButterworthFilter(cutoff_hz=config.filter_cutoff_hz,
-                                                  sample_rate_hz=config.rate_hz,
-                                                  order=config.filter_order, dim=ch.spec.dim))
-                         for name, ch in self._channels.items()}
+        # One filter over all channels stacked: the same filter on every channel, one call.
+        self._slices: dict[str, slice] = {}
+        start = 0
+        for name, ch in self._channels.items():
+            self._slices[name] = slice(start, start + ch.spec.dim)
+            start += ch.spec.dim
+        self._filter = (None if config.filter_cutoff_hz is None else
+                        ButterworthFilter(cutoff_hz=config.filter_cutoff_hz, sample_rate_hz=config.rate_hz,
+                                          order=config.filter_order, dim=start))
 
     @property
     def channel_names(self) -> tuple[str, ...]:
@@ -166,9 +170,8 @@ class SensorSuite:
         for ch in self._channels.values():
             ch.pending.clear()
             ch.held = None
-        for f in self._filters.values():
-            if f is not None:
-                f.reset()
+        if self._filter is not None:
+            self._filter.reset()
 
     def needs_reading(self, step: int) -> bool:
         """True if some channel samples the plant at physics step ``step``."""
@@ -207,7 +210,11 @@ class SensorSuite:
                     raise TestbedError(f"sensor '{name}' has no sample at step {step}: call capture() "
                                        "for every step where needs_reading() is true")
             raw[name] = ch.held
-        filtered = {name: (raw[name] if f is None else f(raw[name])) for name, f in self._filters.items()}
+        if self._filter is None:
+            filtered = raw
+        else:
+            stacked = self._filter(np.concatenate(list(raw.values())))
+            filtered = {name: stacked[sl] for name, sl in self._slices.items()}
         return Measurement(time=step * self.physics_dt, raw=raw, filtered=filtered)
 
 

@@ -1,0 +1,37 @@
+# The README's two commands: `make demo` (set up + the main job) and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: setup system-deps demo test test-slow bench fidelity clean
+
+setup: system-deps $(STAMP)
+
+system-deps:
+	@./scripts/system_deps.sh
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	@touch $(STAMP)
+
+demo: setup
+	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m testbed demo
+
+test: setup
+	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m pytest -q
+
+# Long studies, excluded from `make test` (pytest -m slow).
+test-slow: setup
+	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m pytest -q -m slow
+
+bench: setup
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+fidelity: setup
+	$(PY) -m testbed fidelity quadrotor
+
+clean:
+	rm -rf $(VENV) build *.egg-info results renders/*

@@ -1,0 +1,176 @@
+"""What both NMPC solvers share: input checks, warm start by shifting, fallbacks, the result type.
+
+Errors: wrong shapes, non-finite references or bounds, and inverted bounds are caller bugs and
+raise :class:`TestbedError`. A non-finite ``x0`` is a run-time measurement fault, not a bug: it
+never raises but returns ``success=False``, ``status="invalid_state"`` and the fallback input.
+A solver failure (exception, non-finite result, status not OK) never raises either: the result
+has ``success=False``, the status ``"fallback_shifted"`` (the previous plan, shifted by one
+stage, when there is one) or ``"fallback_hover"`` (``m g / 4`` per rotor, clipped into the
+stage-0 bounds), and ``detail`` says what went wrong.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.nmpc.problem import NU, NX, Layout, NMPCConfig
+from testbed.core import TestbedError
+from testbed.plants.quadrotor_params import QuadrotorParams
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class NMPCSolution:
+    """One solve. Plans are on the grid t_k = k T/N from the time of ``x0``."""
+
+    u0: np.ndarray          # (4,) rotor thrusts to apply now [N]
+    x_plan: np.ndarray      # (N+1, 13) predicted states
+    u_plan: np.ndarray      # (N, 4) planned thrusts [N]
+    status: str             # "ok", "invalid_state", "fallback_shifted" or "fallback_hover"
+    iterations: int         # SQP iterations (fast solver) or Ipopt iterations
+    solve_time: float       # s, wall clock of the whole solve() call
+    success: bool           # True only if the solver converged (RTI: its QP(s) solved)
+    max_rate_slack: float   # rad/s, largest violation of the body-rate bound in the plan
+    detail: str = ""        # solver message (why it failed, fallback taken)
+
+    def info(self) -> dict:
+        """Scalars for ``Command.info`` (status, iterations, solve time [s], ...)."""
+        return {"nmpc_status": self.status, "nmpc_success": self.success,
+                "nmpc_iterations": self.iterations, "nmpc_solve_time": self.solve_time,
+                "nmpc_max_rate_slack": self.max_rate_slack}
+
+
+def shift_stages(v: np.ndarray, n: int, block: int) -> np.ndarray:
+    """Drop stage 0 of a stage-major vector of ``n`` blocks of ``block`` (+ a tail), repeat the last."""
+    out = np.empty_like(v)
+    out[: (n - 1) * block] = v[block: n * block]
+    out[(n - 1) * block: n * block] = v[(n - 1) * block: n * block]
+    out[n * block:] = v[n * block:]
+    return out
+
+
+class NMPCSolverBase(ABC):
+    """``solve(x0, x_ref, u_ref, *, rate_bound, u_bounds) -> NMPCSolution`` and ``reset()``."""
+
+    def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
+        self.params = params
+        self.config = config
+        self.layout = Layout.build(config.steps)
+        n = config.steps
+        lo, hi = config.thrust_bounds(params)
+        self._u_lo = np.full((n, NU), lo)
+        self._u_hi = np.full((n, NU), hi)
+        self._rate = np.full(n, config.default_rate_bound(params))
+        self._w: np.ndarray | None = None  # last accepted solution (or shifted fallback plan)
+
+    @property
+    def steps(self) -> int:
+        return self.config.steps
+
+    def reset(self) -> None:
+        """Forget the warm start: the next solve starts cold."""
+        self._w = None
+        self._reset_solver()
+
+    def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, *,
+              rate_bound: np.ndarray | float | None = None,
+              u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> NMPCSolution:
+        """x0 (13), x_ref (N+1, 13), u_ref (N, 4) [N]; rate_bound (N,) [rad/s] on Ω_1..Ω_N;
+        u_bounds = (u_lo, u_hi), each (N, 4) or (4,) [N]. Defaults: the config's bounds."""
+        start = time.perf_counter()
+        x0, x_ref, u_ref, rate, u_lo, u_hi = self._check(x0, x_ref, u_ref, rate_bound, u_bounds)
+        shifted = None if self._w is None else self._shifted()
+        if not np.all(np.isfinite(x0)):
+            return self._fallback("invalid_state", shifted, x0, u_lo, u_hi, start,
+                                  "x0 is not finite")
+        guess = shifted
+        if guess is None:
+            guess = self.layout.pack(np.tile(x0, (self.steps + 1, 1)), np.clip(u_ref, u_lo, u_hi),
+                                     np.zeros(self.steps))
+        try:
+            w, iterations, ok, detail = self._solve(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
+        except Exception as err:  # noqa: BLE001 -- a solver failure must never raise
+            w, iterations, ok, detail = guess, 0, False, f"solver raised {err!r}"
+        if not ok or not np.all(np.isfinite(w)):
+            return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start,
+                                  detail or "non-finite solution")
+        self._w = w
+        x_plan, u_plan, slack = self.layout.unpack(w)
+        return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, "ok", iterations,
+                            time.perf_counter() - start, True, float(max(slack.max(), 0.0)), detail)
+
+    # --- for subclasses ------------------------------------------------------------------
+    @abstractmethod
+    def _solve(self, guess: np.ndarray, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
+               u_lo: np.ndarray, u_hi: np.ndarray, rate: np.ndarray
+               ) -> tuple[np.ndarray, int, bool, str]:
+        """From the initial guess w (nw) -> (w, iterations, converged, detail). May raise."""
+
+    def _reset_solver(self) -> None:
+        """Drop solver-specific warm-start data (multipliers)."""
+
+    # --- helpers ---------------------------------------------------------------------------
+    def _shifted(self) -> np.ndarray:
+        return shift_stages(self._w, self.steps, NX + NU + 1)
+
+    def _fallback(self, reason: str, guess: np.ndarray | None, x0: np.ndarray, u_lo: np.ndarray,
+                  u_hi: np.ndarray, start: float, detail: str) -> NMPCSolution:
+        n = self.steps
+        if guess is not None:
+            self._w = guess  # keep shifting it while failures last
+            x_plan, u_plan, slack = self.layout.unpack(guess)
+            status, taken = "fallback_shifted", "shifted previous plan"
+            max_slack = float(max(slack.max(), 0.0))
+        else:
+            hover = np.clip(np.full(NU, self.params.hover_thrust), u_lo[0], u_hi[0])
+            x_plan = np.tile(x0, (n + 1, 1))
+            u_plan = np.tile(hover, (n, 1))
+            status, taken, max_slack = "fallback_hover", "hover thrust", 0.0
+        if reason == "invalid_state":
+            status = "invalid_state"
+        logger.warning("NMPC %s: %s; using the %s", status, detail, taken)
+        return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, status, 0,
+                            time.perf_counter() - start, False, max_slack, f"{detail}; {taken}")
+
+    def _check(self, x0, x_ref, u_ref, rate_bound, u_bounds):
+        n = self.steps
+        x0 = _array("x0", x0, (NX,), allow_nan=True)
+        x_ref = _array("x_ref", x_ref, (n + 1, NX))
+        u_ref = _array("u_ref", u_ref, (n, NU))
+        if rate_bound is None:
+            rate = self._rate
+        else:
+            rate = np.broadcast_to(_array("rate_bound", rate_bound, None), (n,)) \
+                if np.ndim(rate_bound) == 0 else _array("rate_bound", rate_bound, (n,))
+            if np.any(rate < 0):
+                raise TestbedError(f"rate_bound must be >= 0 [rad/s] at every stage, got min "
+                                   f"{rate.min():.3g}; floor the tightened bound before solving")
+        if u_bounds is None:
+            u_lo, u_hi = self._u_lo, self._u_hi
+        else:
+            if len(u_bounds) != 2:
+                raise TestbedError("u_bounds must be a pair (u_lo, u_hi), each (N, 4) or (4,) [N]")
+            u_lo, u_hi = (np.broadcast_to(_array(name, b, None), (n, NU)) if np.shape(b) == (NU,)
+                          else _array(name, b, (n, NU)) for name, b in zip(("u_lo", "u_hi"), u_bounds))
+            if np.any(u_lo > u_hi):
+                k, j = np.argwhere(u_lo > u_hi)[0]
+                raise TestbedError(f"u_bounds: u_lo > u_hi at stage {k}, rotor {j} "
+                                   f"({u_lo[k, j]:.4g} > {u_hi[k, j]:.4g} N); pass u_lo <= u_hi")
+        return x0, x_ref, u_ref, rate, u_lo, u_hi
+
+
+def _array(name: str, value, shape: tuple[int, ...] | None, *, allow_nan: bool = False) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise TestbedError(f"{name} must be a float array, got {type(value).__name__}") from err
+    if shape is not None and arr.shape != shape:
+        raise TestbedError(f"{name} has shape {arr.shape}, expected {shape}")
+    if not allow_nan and not np.all(np.isfinite(arr)):
+        raise TestbedError(f"{name} contains NaN or inf; references and bounds must be finite")
+    return arr

@@ -1,0 +1,266 @@
+"""Constraint tightening of the robust NMPC from INDI residues, thesis (41)-(46), §4.4.1.
+
+* Residues: ``τ_res = ||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` (41) [rad/s²] and
+  ``u_res = ||u_c(ω_c) - u_0||`` (42) [N].
+* Their suprema over a sliding window (0.03 s, just under one 30 Hz filter period) stand in
+  for the thesis' ``sup_s`` (:class:`SlidingWindowMax`, a monotonic deque, O(1) amortised).
+* Tightened sets: the body-rate box ``[-Ω_max, Ω_max]³`` minus the 2-norm ball (45) of radius
+  ``r_k = (τ̄_res / L)(e^{L k T/N} - 1)`` is the box of half-width ``Ω_max - r_k`` (k = 0..N);
+  the thrust box ``[u_min, u_max]⁴`` minus the ball (46) of radius ``ū_res`` is the box
+  shrunk by ``ū_res`` on each side.
+* Floors (not in the thesis): with L = 17 1/s and T/N = 0.05 s the radius passes Ω_max
+  within a few stages, and a large ``ū_res`` would empty the thrust box. The rate bound is
+  never below ``max(rate_floor_fraction Ω_max, rate_floor)``, and the thrust box keeps at
+  least ``input_min_width_fraction`` of its width (the default 0.6 keeps the SPEC vehicle's
+  hover thrust, 1.84 N per rotor, inside). Every use of a floor is counted and logged.
+* Lipschitz constant of Assumption 6.1 by Monte Carlo (:func:`estimate_lipschitz`) and an
+  analytic upper bound (:func:`lipschitz_upper_bound`).
+"""
+from __future__ import annotations
+
+import itertools
+import logging
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed.core import TestbedError
+from testbed.plants.quadrotor_params import QuadrotorParams
+
+logger = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------- residues
+def torque_residue(*, inertia: np.ndarray, torque_ext: np.ndarray, torque_alloc: np.ndarray,
+                   torque_nmpc: np.ndarray) -> float:
+    """(41) ``||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` [rad/s²]; torques (3,) [N m] in the body
+    frame; ``torque_alloc`` is the torque the allocation predicts for ω_c."""
+    diff = np.asarray(torque_ext) + np.asarray(torque_alloc) - np.asarray(torque_nmpc)
+    return float(np.linalg.norm(np.linalg.solve(inertia, diff)))
+
+
+def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float:
+    """(42) ``||u_c(ω_c) - u_0||`` [N]; thrusts (4,) [N], ``u_c = c_t ω_c∘²``."""
+    return float(np.linalg.norm(np.asarray(thrusts_cmd) - np.asarray(thrusts_nmpc)))
+
+
+class SlidingWindowMax:
+    """Supremum of the samples with time in ``(t - window, t]``, t the latest sample time.
+
+    Monotonic deque: each sample enters and leaves once. Empty window -> 0.
+    """
+
+    def __init__(self, *, window: float) -> None:
+        if not window > 0:
+            raise TestbedError(f"SlidingWindowMax needs window > 0 s, got {window!r}")
+        self.window = float(window)
+        self._queue: deque[tuple[float, float]] = deque()  # (time, value), values decreasing
+        self._last_time = -np.inf
+
+    def reset(self) -> None:
+        self._queue.clear()
+        self._last_time = -np.inf
+
+    def push(self, t: float, value: float) -> float:
+        """Add the sample ``value`` at time ``t`` [s] (non-decreasing) and return the max."""
+        if not (np.isfinite(t) and np.isfinite(value)):
+            raise TestbedError(f"SlidingWindowMax got a non-finite sample (t={t}, value={value})")
+        if t < self._last_time:
+            raise TestbedError(f"SlidingWindowMax: time went back from {self._last_time} to {t} s")
+        self._last_time = t
+        while self._queue and self._queue[-1][1] <= value:
+            self._queue.pop()
+        self._queue.append((t, float(value)))
+        while self._queue[0][0] <= t - self.window:
+            self._queue.popleft()
+        return self._queue[0][1]
+
+    @property
+    def value(self) -> float:
+        return self._queue[0][1] if self._queue else 0.0
+
+
+# --------------------------------------------------------------------------- tightened sets
+@dataclass(frozen=True)
+class TighteningConfig:
+    """(45)-(46) and the floors. Defaults: thesis §VII (T = 1 s, N = 20, Ω_max = 15 rad/s)."""
+
+    lipschitz: float = 17.0              # 1/s, L of Assumption 6.1 (thesis' value)
+    horizon: float = 1.0                 # s, T
+    n_stages: int = 20                   # N
+    rate_max: float = 15.0               # rad/s, Ω_max (per axis)
+    window: float = 0.03                 # s, sliding window of the residue suprema
+    rate_floor_fraction: float = 0.5     # -, tightened rate bound >= this * Ω_max ...
+    rate_floor: float = 0.0              # rad/s, ... and >= this
+    input_min_width_fraction: float = 0.6  # -, tightened thrust box keeps this much width
+
+    def __post_init__(self) -> None:
+        if not (self.lipschitz > 0 and self.horizon > 0 and self.n_stages >= 1
+                and self.rate_max > 0 and self.window > 0):
+            raise TestbedError("TighteningConfig needs L, T, Ω_max, window > 0 and N >= 1")
+        if not (0 <= self.rate_floor_fraction <= 1 and 0 <= self.rate_floor <= self.rate_max):
+            raise TestbedError("TighteningConfig: rate_floor_fraction in [0, 1], "
+                               "rate_floor in [0, Ω_max] rad/s")
+        if not 0 < self.input_min_width_fraction <= 1:
+            raise TestbedError("TighteningConfig.input_min_width_fraction must be in (0, 1] "
+                               "so that the tightened thrust box keeps lo < hi")
+
+    @property
+    def rate_floor_value(self) -> float:
+        """The lowest tightened rate bound [rad/s]."""
+        return max(self.rate_floor_fraction * self.rate_max, self.rate_floor)
+
+
+@dataclass(frozen=True)
+class RateBounds:
+    """Per-stage half-width of the tightened body-rate box, k = 0..N: ``bound`` (N+1,)
+    [rad/s], the Grönwall ``radius`` (N+1,) [rad/s], and ``floor_hit`` (N+1,) bool."""
+
+    bound: np.ndarray
+    radius: np.ndarray
+    floor_hit: np.ndarray
+
+
+@dataclass(frozen=True)
+class InputBounds:
+    """Tightened thrust box ``[lo, hi]`` [N] per rotor, the ``shrink`` applied per side [N]
+    and whether the width floor limited it."""
+
+    lo: float
+    hi: float
+    shrink: float
+    floor_hit: bool
+
+
+def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
+    """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
+    if not (np.isfinite(residue_sup) and residue_sup >= 0):
+        raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
+    k = np.arange(config.n_stages + 1)
+    L = config.lipschitz
+    radius = residue_sup / L * np.expm1(L * k * config.horizon / config.n_stages)
+    raw = config.rate_max - radius
+    floor = config.rate_floor_value
+    floor_hit = raw < floor
+    return RateBounds(bound=np.maximum(raw, floor), radius=radius, floor_hit=floor_hit)
+
+
+def input_bounds(*, residue_sup: float, u_min: float, u_max: float,
+                 config: TighteningConfig) -> InputBounds:
+    """(46): the box ``[u_min, u_max]`` minus the ball of radius ``ū_res`` [N], floored."""
+    if not (np.isfinite(residue_sup) and residue_sup >= 0):
+        raise TestbedError(f"input tightening needs a finite residue >= 0, got {residue_sup!r}")
+    if not u_min < u_max:
+        raise TestbedError(f"input tightening needs u_min < u_max, got {u_min}, {u_max} N")
+    max_shrink = 0.5 * (1.0 - config.input_min_width_fraction) * (u_max - u_min)
+    shrink = min(residue_sup, max_shrink)
+    return InputBounds(lo=u_min + shrink, hi=u_max - shrink, shrink=shrink,
+                       floor_hit=bool(residue_sup > max_shrink))
+
+
+@dataclass(frozen=True)
+class TightenedSets:
+    """What the next NMPC solve gets: rate and thrust bounds plus the suprema they used."""
+
+    rate: RateBounds
+    inputs: InputBounds
+    torque_residue_sup: float   # rad/s², τ̄_res
+    input_residue_sup: float    # N, ū_res
+
+
+class ConstraintTightener:
+    """Keeps the residue suprema over the sliding window and builds the tightened sets;
+    counts how often the floors engage (``floor_stats``)."""
+
+    def __init__(self, params: QuadrotorParams, config: TighteningConfig = TighteningConfig()) -> None:
+        self.params = params
+        self.config = config
+        self._tau = SlidingWindowMax(window=config.window)
+        self._u = SlidingWindowMax(window=config.window)
+        self.reset()
+
+    def reset(self) -> None:
+        self._tau.reset()
+        self._u.reset()
+        self._n_sets = 0
+        self._n_rate_floor_sets = 0
+        self._n_rate_floor_stages = 0
+        self._n_input_floor_sets = 0
+
+    def update(self, *, t: float, torque_residue: float, input_residue: float) -> None:
+        """Record the residues (41) [rad/s²] and (42) [N] of the INDI step at time t [s]."""
+        self._tau.push(t, torque_residue)
+        self._u.push(t, input_residue)
+
+    def sets(self) -> TightenedSets:
+        """Tightened sets from the current window suprema (call once per NMPC solve)."""
+        tau_sup, u_sup = self._tau.value, self._u.value
+        rate = rate_bounds(residue_sup=tau_sup, config=self.config)
+        inputs = input_bounds(residue_sup=u_sup, u_min=self.params.thrust_min,
+                              u_max=self.params.thrust_max, config=self.config)
+        self._n_sets += 1
+        hits = int(np.sum(rate.floor_hit))
+        if hits:
+            self._n_rate_floor_sets += 1
+            self._n_rate_floor_stages += hits
+            logger.debug("rate tightening floor at %d of %d stages (τ̄_res = %.3g rad/s²)",
+                         hits, rate.floor_hit.size, tau_sup)
+        if inputs.floor_hit:
+            self._n_input_floor_sets += 1
+            logger.debug("input tightening floor hit (ū_res = %.3g N > %.3g N)", u_sup,
+                         inputs.shrink)
+        return TightenedSets(rate=rate, inputs=inputs, torque_residue_sup=tau_sup,
+                             input_residue_sup=u_sup)
+
+    @property
+    def floor_stats(self) -> dict[str, int]:
+        """Counts since reset: sets built, sets / stages with the rate floor, input floor."""
+        return {"sets": self._n_sets, "rate_floor_sets": self._n_rate_floor_sets,
+                "rate_floor_stages": self._n_rate_floor_stages,
+                "input_floor_sets": self._n_input_floor_sets}
+
+
+# --------------------------------------------------------------------------- Lipschitz
+def rotational_dynamics(params: QuadrotorParams, rate: np.ndarray, thrusts: np.ndarray) -> np.ndarray:
+    """Nominal ``f_Ω(Ω, u) = I_v⁻¹ (τ(u) - Ω × I_v Ω)``; ``rate`` (n, 3) [rad/s], ``thrusts``
+    (n, 4) [N] -> (n, 3) [rad/s²] (G1 torques only, as in the NMPC's model)."""
+    inertia = np.asarray(params.inertia)
+    torque = np.asarray(thrusts) @ params.G1[1:4].T
+    return (torque - np.cross(rate, rate * inertia)) / inertia
+
+
+def estimate_lipschitz(params: QuadrotorParams, *, n_samples: int = 10000,
+                       rng: np.random.Generator, rate_max: float | None = None) -> float:
+    """Monte Carlo L of Assumption 6.1: the largest ``||f_Ω(Ω1, u) - f_Ω(Ω2, u)|| /
+    ||Ω1 - Ω2||`` over ``n_samples`` uniform draws of Ω1, Ω2 in ``[-Ω_max, Ω_max]³`` and u in
+    ``[u_min, u_max]⁴`` [1/s]. (τ(u) cancels in the difference, so u does not matter; it is
+    drawn to follow the thesis' procedure.)"""
+    if n_samples < 1:
+        raise TestbedError("estimate_lipschitz needs n_samples >= 1")
+    w = params.body_rate_max if rate_max is None else rate_max
+    rate_1 = rng.uniform(-w, w, size=(n_samples, 3))
+    rate_2 = rng.uniform(-w, w, size=(n_samples, 3))
+    thrusts = rng.uniform(params.thrust_min, params.thrust_max, size=(n_samples, 4))
+    num = np.linalg.norm(rotational_dynamics(params, rate_1, thrusts)
+                         - rotational_dynamics(params, rate_2, thrusts), axis=1)
+    den = np.linalg.norm(rate_1 - rate_2, axis=1)
+    ok = den > 1e-12
+    return float(np.max(num[ok] / den[ok]))
+
+
+def rate_jacobian(params: QuadrotorParams, rate: np.ndarray) -> np.ndarray:
+    """``∂f_Ω/∂Ω = -I_v⁻¹ ([Ω]× I_v - [I_v Ω]×)``, (3, 3) [1/s] at ``rate`` (3,)."""
+    def skew(a):
+        return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    inertia = params.inertia_matrix
+    return -np.linalg.solve(inertia, skew(rate) @ inertia - skew(inertia @ rate))
+
+
+def lipschitz_upper_bound(params: QuadrotorParams, *, rate_max: float | None = None) -> float:
+    """``sup_{Ω in box} ||∂f_Ω/∂Ω||_2`` [1/s], an upper bound on L by the mean-value theorem
+    (the box is convex). The Jacobian is linear in Ω and the spectral norm convex, so the
+    supremum sits at one of the 8 vertices of the box: this is exact, not sampled."""
+    w = params.body_rate_max if rate_max is None else rate_max
+    return max(float(np.linalg.norm(rate_jacobian(params, w * np.array(v)), 2))
+               for v in itertools.product((-1.0, 1.0), repeat=3))

@@ -1,0 +1,136 @@
+"""`testbed`: the command line. Every command has a one-line description and an example."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from testbed.core import TestbedError
+
+EXAMPLES = {
+    "scenarios": "testbed scenarios",
+    "controllers": "testbed controllers",
+    "run": "testbed run hover_offset --controller pd --plant mujoco",
+    "fidelity": "testbed fidelity quadrotor --out renders/fidelity_quadrotor",
+    "demo": "testbed demo",
+}
+
+
+def _cmd_scenarios(args) -> int:
+    from testbed.scenarios import _REGISTRY
+    for name, s in _REGISTRY.items():
+        print(f"{name:28s} {s.duration:5.1f} s  {s.description}")
+    return 0
+
+
+def _cmd_controllers(args) -> int:
+    from controllers.registry import controller_names
+    for name, desc in controller_names().items():
+        print(f"{name:18s} {desc}")
+    return 0
+
+
+def _check_writable_dir(path: Path) -> Path:
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TestbedError(f"cannot create output folder {path}: {exc.strerror}; choose another --out") from None
+    probe = path / ".write_test"
+    try:
+        probe.write_text("")
+        probe.unlink()
+    except OSError:
+        raise TestbedError(f"output folder {path} is not writable; choose another --out") from None
+    return path
+
+
+def _cmd_run(args) -> int:
+    from controllers.registry import make_controller
+    from testbed.runner import run_scenario
+
+    out = _check_writable_dir(args.out)
+    from testbed.scenarios import get_scenario
+    scenario = get_scenario(args.scenario)
+    controller = make_controller(args.controller, scenario)
+    result = run_scenario(scenario, controller, plant=args.plant, seed=args.seed, progress=not args.quiet)
+    path = result.save(out / f"{scenario.name}__{args.controller}__{args.plant}__seed{args.seed}")
+    print(f"status: {result.status.value}" + (f" ({result.reason.splitlines()[0]})" if result.reason else ""))
+    for key, value in result.metrics.items():
+        print(f"  {key:24s} {value:.6g}")
+    print(f"saved {path}")
+    return 0 if result.finished else 3
+
+
+def _cmd_fidelity(args) -> int:
+    out = _check_writable_dir(args.out or f"renders/fidelity_{args.plant}")
+    t0 = time.perf_counter()
+    if args.plant == "quadrotor":
+        from testbed.fidelity import run_quadrotor_fidelity
+        report = run_quadrotor_fidelity(out, duration=args.duration)
+    else:
+        from testbed.fidelity_wing import run_wing_fidelity
+        report = run_wing_fidelity(out)
+    print(report.read_text())
+    print(f"wrote {report} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from testbed.demo import run_demo
+    return run_demo(Path(args.out))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="testbed", description="MuJoCo testbed for robust NMPC + INDI on underactuated vehicles.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n" + "\n".join(f"  {e}" for e in EXAMPLES.values()))
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name: str, help_: str):
+        p = sub.add_parser(name, help=f"{help_}  (e.g. `{EXAMPLES[name]}`)", description=help_,
+                           epilog=f"example: {EXAMPLES[name]}")
+        return p
+
+    add("scenarios", "list the registered scenarios").set_defaults(func=_cmd_scenarios)
+    add("controllers", "list the registered controllers").set_defaults(func=_cmd_controllers)
+    p = add("run", "run a scenario with a controller, print the thesis metrics, save the RunResult")
+    p.add_argument("scenario")
+    p.add_argument("--controller", required=True)
+    p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+    p = add("fidelity", "open-loop physics-fidelity report: MuJoCo plant vs its analytic model")
+    p.add_argument("plant", choices=("quadrotor", "wing"))
+    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--duration", type=float, default=2.0, help="seconds per sequence (quadrotor)")
+    p.set_defaults(func=_cmd_fidelity)
+    p = add("demo", "the main job: set-up check, a flight comparison, videos and a figure")
+    p.add_argument("--out", type=Path, default=Path("renders/demo"))
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except TestbedError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

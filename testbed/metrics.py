@@ -1,0 +1,49 @@
+"""The thesis' metrics (SPEC §9) computed from a run's series and its reference."""
+from __future__ import annotations
+
+import numpy as np
+
+from testbed.plants.quadrotor_model import POS, QUAT, RATE
+from testbed.rotations import wrap_angle
+
+
+def yaw_of(quats: np.ndarray) -> np.ndarray:
+    """ZYX yaw [rad] of quaternions [w, x, y, z], shape (n, 4) -> (n,)."""
+    w, x, y, z = quats.T
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def quadrotor_metrics(series: dict[str, np.ndarray], reference, *, rate_limit: float = 15.0,
+                      rotor_speed_bounds: tuple[float, float] | None = None) -> dict[str, float]:
+    """Average position error [m], position RMSE [m], average heading error [deg], max |Ω|
+    [rad/s], constraint violation (any |Ω_i| > ``rate_limit``), rotor-saturation time [s], and
+    the controller's solve-time statistics [s] and failure count where it reports them."""
+    t, x = series["time"], series["state"]
+    if len(t) < 2:
+        return {}
+    points = [reference.sample(float(ti)) for ti in t]
+    ref_pos = np.array([p.position for p in points])
+    ref_yaw = np.array([p.yaw for p in points])
+    err = np.linalg.norm(x[:, POS] - ref_pos, axis=1)
+    heading = np.abs(wrap_angle(yaw_of(x[:, QUAT]) - ref_yaw))
+    rates = np.abs(x[:, RATE])
+    out = {"avg_position_error": float(err.mean()), "position_rmse": float(np.sqrt(np.mean(err ** 2))),
+           "max_position_error": float(err.max()), "avg_heading_error_deg": float(np.rad2deg(heading.mean())),
+           "max_body_rate": float(rates.max()), "rate_violation": float(rates.max() > rate_limit)}
+    dt = float(t[1] - t[0])
+    if rotor_speed_bounds is not None and "command" in series:
+        lo, hi = rotor_speed_bounds
+        cmd = series["command"]
+        saturated = np.any((cmd <= lo + 1e-6 * hi) | (cmd >= hi * (1 - 1e-6)), axis=1)
+        out["rotor_saturation_time"] = float(saturated.sum() * dt)
+    if "ctrl_solve_time" in series:
+        st = series["ctrl_solve_time"]
+        st = st[np.isfinite(st)]
+        if st.size:
+            out["solve_time_median"] = float(np.median(st))
+            out["solve_time_p99"] = float(np.percentile(st, 99))
+    if "ctrl_solver_failures" in series:
+        out["solver_failures"] = float(np.nanmax(series["ctrl_solver_failures"]))
+    elif "ctrl_success" in series:
+        out["solver_failures"] = float(np.sum(series["ctrl_success"] == 0.0))
+    return out

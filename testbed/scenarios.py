@@ -1,0 +1,103 @@
+"""Named, registered scenarios: a plant configuration, sensors, a reference, an initial state
+and disturbances, runnable on the MuJoCo plant or the analytic twin with one switch.
+
+Controllers are not named here (testbed core never imports a controller): the CLI and
+:mod:`controllers.registry` wire a controller to a scenario.
+"""
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from controllers.base import HoverReference
+from testbed.core import TestbedError
+from testbed.disturbances import NO_WRENCH, Wrench
+from testbed.plants.quadrotor import MujocoQuadrotor
+from testbed.plants.quadrotor_analytic import AnalyticQuadrotor
+from testbed.plants.quadrotor_mjcf import QuadrotorModelConfig
+from testbed.plants.quadrotor_model import hover_state
+from testbed.plants.quadrotor_params import QuadrotorParams
+from testbed.plants.quadrotor_sensors import quadrotor_sensors
+from testbed.sensors import SensorSuite, SensorSuiteConfig
+
+PLANTS = ("mujoco", "analytic")
+
+
+@dataclass(frozen=True)
+class QuadrotorScenario:
+    """Everything that defines a quadrotor run except the controller."""
+
+    name: str
+    description: str
+    duration: float                                   # s
+    reference: Callable[[], object]                   # factory: the reference to fly
+    model: QuadrotorModelConfig = QuadrotorModelConfig()
+    params: QuadrotorParams = QuadrotorParams()
+    sensors: SensorSuiteConfig = field(default_factory=quadrotor_sensors)
+    disturbance: Wrench = NO_WRENCH
+    initial_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, from the reference start
+    tags: tuple[str, ...] = ()
+
+    def with_(self, **changes) -> "QuadrotorScenario":
+        return replace(self, **changes)
+
+    def config(self) -> dict:
+        """A JSON-able description saved with every result."""
+        return {"scenario": self.name, "duration": self.duration, "model": self.model.__dict__,
+                "params": {k: v for k, v in self.params.__dict__.items() if k != "slung_load"},
+                "slung_load": self.params.slung_load.__dict__, "sensors": repr(self.sensors),
+                "disturbance": repr(self.disturbance), "initial_offset": self.initial_offset}
+
+    def build(self, plant: str = "mujoco", *, seed: int = 0):
+        """(plant, sensor suite, reference, initial state) ready for :func:`testbed.loop.simulate`."""
+        if plant not in PLANTS:
+            raise TestbedError(f"unknown plant '{plant}'; use one of {PLANTS}")
+        reference = self.reference()
+        start = reference.sample(0.0)
+        x0 = hover_state(self.params, self.model.features(),
+                         position=tuple(np.asarray(start.position) + self.initial_offset))
+        if abs(start.yaw) > 0:
+            x0[6:10] = [np.cos(start.yaw / 2), 0.0, 0.0, np.sin(start.yaw / 2)]
+        if plant == "mujoco":
+            p = MujocoQuadrotor(self.params, self.model, disturbance=self.disturbance)
+        else:
+            p = AnalyticQuadrotor(self.params, self.model.features(), dt=self.model.timestep,
+                                  disturbance=self.disturbance)
+        suite = SensorSuite(self.sensors, physics_dt=p.dt, rng=np.random.default_rng(seed))
+        return p, suite, reference, x0
+
+
+_REGISTRY: dict[str, QuadrotorScenario] = {}
+
+
+def register(scenario: QuadrotorScenario) -> QuadrotorScenario:
+    if scenario.name in _REGISTRY:
+        raise TestbedError(f"scenario '{scenario.name}' is already registered")
+    _REGISTRY[scenario.name] = scenario
+    return scenario
+
+
+def get_scenario(name: str) -> QuadrotorScenario:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        close = difflib.get_close_matches(name, _REGISTRY, n=3)
+        hint = f" Did you mean {', '.join(close)}?" if close else ""
+        raise TestbedError(f"unknown scenario '{name}'.{hint} Run `testbed scenarios` to list all "
+                           f"{len(_REGISTRY)} scenarios.") from None
+
+
+def scenario_names(tag: str | None = None) -> list[str]:
+    return [n for n, s in _REGISTRY.items() if tag is None or tag in s.tags]
+
+
+register(QuadrotorScenario(
+    "hover_offset", "recover hover from a 1 m offset in x (drag on, no load)", 5.0,
+    HoverReference, initial_offset=(1.0, 0.0, 0.0), tags=("basic",)))
+register(QuadrotorScenario(
+    "hover_slung_load", "hover with the 3 N slung load, starting 1 m off", 5.0,
+    HoverReference, model=QuadrotorModelConfig(slung_load=True), initial_offset=(1.0, 0.0, 0.0),
+    tags=("basic", "slung_load")))
