@@ -14,6 +14,7 @@ EXAMPLES = {
     "controllers": "testbed controllers",
     "run": "testbed run hover_offset --controller pd --plant mujoco",
     "fidelity": "testbed fidelity quadrotor --out renders/fidelity_quadrotor",
+    "render": "testbed render hover_slung_load --controller pd --out renders/pd.mp4",
     "demo": "testbed demo",
 }
 
@@ -78,6 +79,29 @@ def _cmd_fidelity(args) -> int:
     return 0
 
 
+def _cmd_render(args) -> int:
+    from controllers.registry import make_controller
+    from testbed.render import QUAD_CAMERAS, VideoSpec, check_output_path, render_quadrotor_run
+    from testbed.runner import run_scenario
+    from testbed.scenarios import get_scenario
+
+    # Every check before any simulation time is spent.
+    spec = VideoSpec(width=args.width, height=args.height, fps=args.fps, camera=args.camera,
+                     overlay=not args.no_overlay)
+    spec.check(QUAD_CAMERAS)
+    out = check_output_path(args.out)
+    scenario = get_scenario(args.scenario)
+    controller = make_controller(args.controller, scenario)
+    t0 = time.perf_counter()
+    result = run_scenario(scenario, controller, plant=args.plant, seed=args.seed, progress=True)
+    t_sim = time.perf_counter() - t0
+    render_quadrotor_run(result, scenario, out, spec, progress=True)
+    t_render = time.perf_counter() - t0 - t_sim
+    print(f"status: {result.status.value}; simulated {result.duration:.2f} s in {t_sim:.1f} s, "
+          f"rendered in {t_render:.1f} s -> {out}")
+    return 0 if result.finished else 3
+
+
 def _cmd_demo(args) -> int:
     from testbed.demo import run_demo
     return run_demo(Path(args.out))
@@ -111,6 +135,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--duration", type=float, default=2.0, help="seconds per sequence (quadrotor)")
     p.set_defaults(func=_cmd_fidelity)
+    p = add("render", "run a scenario and write a headless (OSMesa) video of it")
+    p.add_argument("scenario")
+    p.add_argument("--controller", required=True)
+    p.add_argument("--out", type=Path, required=True, help="an .mp4 path in an existing folder")
+    p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco")
+    p.add_argument("--camera", default="chase", help="chase (default) or overview")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--fps", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-overlay", action="store_true")
+    p.set_defaults(func=_cmd_render)
     p = add("demo", "the main job: set-up check, a flight comparison, videos and a figure")
     p.add_argument("--out", type=Path, default=Path("renders/demo"))
     p.set_defaults(func=_cmd_demo)

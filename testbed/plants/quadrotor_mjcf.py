@@ -7,7 +7,7 @@ keyframe consistent with what was added.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
@@ -38,6 +38,10 @@ class QuadrotorModelConfig:
     timestep: float = 0.002        # s (500 Hz)
     integrator: str = "RK4"        # "RK4", "implicitfast", "implicit" or "Euler"
     gates: tuple[tuple[float, ...], ...] = ()   # RACE gates as (x, y, z, yaw) [m, rad]
+
+    def with_gates(self, gates) -> "QuadrotorModelConfig":
+        """A copy showing ``gates`` ((x, y, z[, yaw]) each) as visual-only frames."""
+        return replace(self, gates=tuple(tuple(float(v) for v in g) for g in gates))
 
     def features(self) -> QuadFeatures:
         """The analytic-twin features this model corresponds to."""

@@ -1,0 +1,92 @@
+"""Headless rendering: real pixels, the vehicle where the chase camera should put it, videos
+that decode with the expected frame count, and clear errors before any simulation."""
+import mujoco
+import numpy as np
+import pytest
+
+from controllers.registry import make_controller
+from testbed.cli import main
+from testbed.core import TestbedError
+from testbed.render import VideoSpec, check_output_path, iter_frames, make_renderer, render_quadrotor_run
+from testbed.runner import run_scenario
+from testbed.scenarios import get_scenario
+
+
+@pytest.fixture(scope="module")
+def hover_run():
+    scenario = get_scenario("hover_slung_load").with_(duration=2.0)
+    return scenario, run_scenario(scenario, make_controller("pd", scenario))
+
+
+def test_video_decodes_with_the_expected_frames_and_size(hover_run, tmp_path):
+    scenario, result = hover_run
+    path = render_quadrotor_run(result, scenario, tmp_path / "v.mp4", VideoSpec(width=320, height=240, fps=10))
+    frames = list(iter_frames(path))
+    assert len(frames) == 2 * 10
+    assert frames[0].shape == (240, 320, 3)
+    assert frames[0].std() > 10  # not blank
+
+
+def test_ten_second_run_writes_ten_times_fps_frames(tmp_path):
+    scenario = get_scenario("hover_offset").with_(duration=10.0)
+    result = run_scenario(scenario, make_controller("pd", scenario), plant="analytic")
+    path = render_quadrotor_run(result, scenario, tmp_path / "ten.mp4",
+                                VideoSpec(width=160, height=128, fps=5, overlay=False))
+    assert sum(1 for _ in iter_frames(path)) == 10 * 5
+
+
+def test_chase_camera_puts_the_vehicle_near_the_image_centre():
+    from testbed.plants.quadrotor import MujocoQuadrotor
+    from testbed.render import _chase, _setup_quad_camera
+    plant = MujocoQuadrotor()
+    try:
+        x = plant.hover_state(position=(3.0, -2.0, 4.0))
+        x[3:6] = [2.0, 1.0, 0.0]
+        plant.set_state(x)
+        camera = mujoco.MjvCamera()
+        _setup_quad_camera(camera, "chase", np.zeros((2, 3)), x[None, :])
+        _chase(camera, x, None)
+        with make_renderer(plant.model, width=320, height=240) as r:
+            r.update_scene(plant.data, camera)
+            with_vehicle = r.render().astype(float)
+            option = mujoco.MjvOption()
+            option.geomgroup[2] = 0  # the vehicle's geoms
+            r.update_scene(plant.data, camera, scene_option=option)
+            without = r.render().astype(float)
+    finally:
+        plant.close()
+    mask = np.abs(with_vehicle - without).sum(axis=2) > 30
+    assert mask.sum() > 50                       # the vehicle is visible...
+    rows, cols = np.nonzero(mask)
+    assert abs(cols.mean() - 160) < 0.15 * 320   # ...and near the centre
+    assert abs(rows.mean() - 120) < 0.15 * 240
+
+
+def test_bad_video_options_fail_before_any_simulation(tmp_path, capsys):
+    assert main(["render", "hover_offset", "--controller", "pd", "--camera", "top",
+                 "--out", str(tmp_path / "a.mp4")]) == 2
+    assert "unknown camera 'top'" in capsys.readouterr().err
+    assert main(["render", "hover_offset", "--controller", "pd", "--out", str(tmp_path / "no" / "a.mp4")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    locked = tmp_path / "locked.mp4"
+    locked.write_bytes(b"")
+    locked.chmod(0o444)
+    import os
+    if os.geteuid() != 0:  # root can write anyway
+        with pytest.raises(TestbedError, match="cannot write"):
+            check_output_path(locked)
+    directory = tmp_path / "dir.mp4"
+    directory.mkdir()
+    with pytest.raises(TestbedError, match="cannot write"):
+        check_output_path(directory)
+    with pytest.raises(TestbedError, match="must end in .mp4"):
+        check_output_path(tmp_path / "a.avi")
+
+
+def test_missing_gl_library_names_the_package(monkeypatch):
+    def broken(*a, **k):
+        raise AttributeError("'NoneType' object has no attribute 'glGetError'")
+    monkeypatch.setattr(mujoco, "Renderer", broken)
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    with pytest.raises(TestbedError, match="libosmesa6"):
+        make_renderer(model, width=64, height=64)
