@@ -1,0 +1,58 @@
+"""The dm_env environments honour the interface and the physics."""
+import dm_env
+import numpy as np
+import pytest
+from dm_env import test_utils
+
+from testbed.core import ExitStatus, TestbedError
+from testbed.envs import QuadrotorEnv
+from testbed.scenarios import get_scenario
+
+
+class QuadrotorEnvConformance(test_utils.EnvironmentTestMixin):
+    def make_object_under_test(self):
+        return QuadrotorEnv(get_scenario("hover_offset").with_(duration=0.2), plant="analytic")
+
+
+def test_dm_env_conformance():
+    import unittest
+    suite = unittest.defaultTestLoader.loadTestsFromTestCase(
+        type("T", (QuadrotorEnvConformance, unittest.TestCase), {}))
+    outcome = unittest.TextTestRunner(verbosity=0).run(suite)
+    assert outcome.wasSuccessful(), outcome.failures + outcome.errors
+
+
+def test_specs_steps_and_episode_end():
+    env = QuadrotorEnv(get_scenario("hover_offset").with_(duration=0.2))
+    try:
+        ts = env.reset()
+        assert ts.first()
+        obs_spec = env.observation_spec()
+        assert set(ts.observation) == set(obs_spec)
+        for name, spec in obs_spec.items():
+            spec.validate(ts.observation[name])
+        hover = np.full(4, env.scenario.params.hover_rotor_speed)
+        steps = 0
+        while not ts.last():
+            ts = env.step(hover)
+            steps += 1
+        assert steps == 50                         # 0.2 s at 250 Hz
+        assert env.exit_status is ExitStatus.FINISHED and ts.discount == 1.0
+        assert ts.reward == pytest.approx(-1.0, abs=0.05)  # still ~1 m off: nobody steered
+        assert env.step(hover).first()             # auto-reset after the end
+        with pytest.raises(TestbedError):
+            env.step(np.full(4, np.nan))
+    finally:
+        env.close()
+
+
+def test_a_crash_terminates_with_zero_discount():
+    env = QuadrotorEnv(get_scenario("hover_offset").with_(duration=5.0))
+    try:
+        env.reset()
+        ts = env.step(np.zeros(4))
+        while not ts.last():
+            ts = env.step(np.zeros(4))   # rotors off: it falls
+        assert env.exit_status is ExitStatus.CRASHED and ts.discount == 0.0
+    finally:
+        env.close()
