@@ -17,13 +17,15 @@ Solver (pure numpy/scipy):
    ``u = u_a + λ s``, ``u_a = G1⁻¹ [T, τ_x, τ_y, 0]``; along that line the yaw row (G1 and
    G2 terms) is strictly increasing in λ and the box is an interval of λ. (56) then reduces
    to one monotone scalar root, found with ``scipy.optimize.brentq``: zero residual.
-2. *Saturated path*. Gauss-Newton in ω (the G2 term is linear in ω, the G1 term quadratic):
-   each step is a bounded linear least-squares problem, solved by
-   ``scipy.optimize.lsq_linear(method="bvls")`` unless the previous step's active set passes
-   the KKT test; a backtracking line search on the true cost keeps every iterate in the box
-   and the cost decreasing. (56) is not convex (G2 is linear in ω, G1 quadratic), so this is
+2. *Saturated path*. First a convex surrogate in thrust space, the G2 term linearised at
+   the previous command, solved as one bounded linear least-squares problem (this is the
+   global optimum of (56) when G2 is off). With G2 on, Gauss-Newton in ω then refines it on
+   the true cost (G2 is linear in ω, G1 quadratic): each step a bounded linear
+   least-squares problem, solved by ``scipy.optimize.lsq_linear(method="bvls")`` unless the
+   previous step's active set passes the KKT test, and a backtracking line search that keeps
+   every iterate in the box and the cost decreasing. With G2, (56) is not convex, so this is
    a local solution, as with the thesis' MATLAB SQP; on stress tests it is within about 3 %
-   of the best of several ``least_squares`` runs.
+   of the best of several ``scipy.optimize.least_squares`` runs.
 
 The returned speeds are clipped to ``[ω_min, ω_max]`` as a last guard against rounding, so
 they never leave the bounds. Non-finite inputs raise :class:`NonFiniteAllocationInput` by
@@ -112,6 +114,8 @@ class RotorAllocator:
         self._w_hi = params.rotor_speed_max
         self._w_lo_v = np.full(4, self._w_lo)
         self._w_hi_v = np.full(4, self._w_hi)
+        self._u_lo_v = np.full(4, params.thrust_min)
+        self._u_hi_v = np.full(4, params.thrust_max)
         self._w_floor = config.linearisation_floor * self._w_hi
         self._G1_inv = np.linalg.inv(self._G1)
         self._spin = ROTOR_SPIN_SIGNS.astype(float)
@@ -162,7 +166,9 @@ class RotorAllocator:
         omega, iterations = self._solve_exact(target, w_prev)
         path = "exact"
         if omega is None:
-            omega, iterations = self._gauss_newton(self._start(target, w_prev), target, w_prev)
+            start = self._start(target, w_prev)
+            omega, iterations = (start, 0) if not np.any(self._K) else \
+                self._gauss_newton(start, target, w_prev)
             path = "bounded"
 
         omega = np.clip(omega, self._w_lo, self._w_hi)
@@ -208,11 +214,22 @@ class RotorAllocator:
         u = np.clip(u_a + lam * self._spin, self.params.thrust_min, self.params.thrust_max)
         return np.sqrt(u / self._ct), iterations
 
+    def _surrogate(self, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
+        """Convex surrogate in thrust space: G2 term linearised at the previous command,
+        ``ω ≈ ω_p + (u - u_p) / (2 c_t ω_p)``; one bounded linear least-squares problem on the
+        thrust box. Exact (global) when G2 is off. Returns rotor speeds (4,)."""
+        w_p = np.clip(w_prev, self._w_lo, self._w_hi)
+        u_p = self._ct * w_p * w_p
+        K_lin = self._K / (2.0 * self._ct * np.maximum(w_p, self._w_floor))
+        A = self._G1 + K_lin
+        y = target - self._K @ (w_p - w_prev) + K_lin @ u_p
+        S = self._sqrt_w
+        u, _ = self._box_lsq(S[:, None] * A, S * y, None, self._u_lo_v, self._u_hi_v)
+        return np.sqrt(u / self._ct)
+
     def _start(self, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
-        """Gauss-Newton start: the cheaper of the previous command and the box projection of
-        the G2-free solution ``G1⁻¹ [T, τ]``."""
-        u_free = np.clip(self._G1_inv @ target, self.params.thrust_min, self.params.thrust_max)
-        candidates = (np.clip(w_prev, self._w_lo, self._w_hi), np.sqrt(u_free / self._ct))
+        """Gauss-Newton start: the cheapest of the surrogate solution and the previous command."""
+        candidates = (self._surrogate(target, w_prev), np.clip(w_prev, self._w_lo, self._w_hi))
         costs = [self._cost(self._residual(c, target, w_prev)) for c in candidates]
         return candidates[int(np.argmin(costs))]
 
@@ -229,7 +246,8 @@ class RotorAllocator:
         it = 0
         for it in range(1, self.config.max_gauss_newton_iterations + 1):
             J = self._jacobian(omega)
-            w_gn, active = self._box_lsq(S[:, None] * J, S * (r + J @ omega), active)
+            w_gn, active = self._box_lsq(S[:, None] * J, S * (r + J @ omega), active,
+                                         self._w_lo_v, self._w_hi_v)
             alpha, cost_new = 1.0, np.inf
             while alpha >= 1e-2:
                 w_new = omega + alpha * (w_gn - omega)
@@ -246,11 +264,11 @@ class RotorAllocator:
                 break
         return omega, it
 
-    def _box_lsq(self, A: np.ndarray, y: np.ndarray, active: np.ndarray | None):
-        """min ||A x - y|| on the rotor-speed box. ``active`` (4,) in {-1, 0, +1} (at lower bound,
+    def _box_lsq(self, A: np.ndarray, y: np.ndarray, active: np.ndarray | None,
+                 lo: np.ndarray, hi: np.ndarray):
+        """min ||A x - y|| on the box [lo, hi]. ``active`` (4,) in {-1, 0, +1} (at lower bound,
         free, at upper bound) is a guess: if the reduced solution with that active set meets
         the KKT conditions it is the (convex) optimum; otherwise BVLS solves it."""
-        lo, hi = self._w_lo_v, self._w_hi_v
         if active is None:
             x0 = np.linalg.lstsq(A, y, rcond=None)[0]
             active = np.where(x0 < lo, -1, np.where(x0 > hi, 1, 0))

@@ -1,7 +1,10 @@
 """Constraint tightening of the robust NMPC from INDI residues, thesis (41)-(46), §4.4.1.
 
 * Residues: ``τ_res = ||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` (41) [rad/s²] and
-  ``u_res = ||u_c(ω_c) - u_0||`` (42) [N].
+  ``u_res = ||u_c(ω_c) - u_0||`` (42) [N]. Wiring: τ_ext is the inner loop's
+  ``disturbance.torque`` (48) (the thesis' "(53)" is a typo), τ(ω_c) the allocation's
+  ``wrench[1:4]`` (G1 and G2 terms, so an exact allocation gives ``τ_res = ||I_v⁻¹ τ_tilt||``),
+  τ_NMPC ``= G1 u_0`` rows 1-3, u_c the allocation's ``thrusts``.
 * Their suprema over a sliding window (0.03 s, just under one 30 Hz filter period) stand in
   for the thesis' ``sup_s`` (:class:`SlidingWindowMax`, a monotonic deque, O(1) amortised).
 * Tightened sets: the body-rate box ``[-Ω_max, Ω_max]³`` minus the 2-norm ball (45) of radius

@@ -1,0 +1,172 @@
+"""Residues (41)-(42), sliding-window suprema, tightened sets (45)-(46), Lipschitz constant."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.tightening import (ConstraintTightener, SlidingWindowMax, TighteningConfig,
+                                    estimate_lipschitz, input_bounds, input_residue,
+                                    lipschitz_upper_bound, rate_bounds, rate_jacobian,
+                                    rotational_dynamics, torque_residue)
+from testbed.core import TestbedError
+from testbed.plants.quadrotor_params import QuadrotorParams
+
+PARAMS = QuadrotorParams()
+CONFIG = TighteningConfig()  # L = 17 1/s, T = 1 s, N = 20, Ω_max = 15 rad/s, floor 7.5 rad/s
+
+
+# --------------------------------------------------------------------------- residues
+def test_residues_match_hand_computation():
+    inertia = np.diag([2.0, 4.0, 5.0])
+    value = torque_residue(inertia=inertia, torque_ext=np.array([1.0, 0.0, 0.0]),
+                           torque_alloc=np.array([1.0, 4.0, 2.0]),
+                           torque_nmpc=np.array([0.0, 0.0, 2.0]))
+    assert value == pytest.approx(math.hypot(1.0, 1.0))  # I⁻¹ [2, 4, 0] = [1, 1, 0]
+    assert input_residue(thrusts_cmd=np.array([1.0, 2.0, 3.0, 4.0]),
+                         thrusts_nmpc=np.array([1.0, 2.0, 0.0, 0.0])) == pytest.approx(5.0)
+
+
+# --------------------------------------------------------------------------- sliding window
+def test_sliding_window_supremum_matches_brute_force():
+    rng = np.random.default_rng(0)
+    window = 0.03
+    swm = SlidingWindowMax(window=window)
+    times = np.cumsum(rng.choice([0.0, 0.002, 0.004, 0.011], size=400))  # repeats, gaps
+    values = rng.exponential(1.0, size=400)
+    for i, (t, v) in enumerate(zip(times, values)):
+        got = swm.push(t, v)
+        in_window = (times[: i + 1] > t - window)
+        assert got == values[: i + 1][in_window].max()
+        assert swm.value == got
+
+
+def test_sliding_window_at_250_hz_spans_eight_samples_and_resets():
+    swm = SlidingWindowMax(window=0.03)
+    swm.push(0.0, 10.0)
+    for k in range(1, 8):
+        assert swm.push(k * 0.004, 1.0) == 10.0  # 0.028 s old: still inside
+    assert swm.push(8 * 0.004, 1.0) == 1.0       # 0.032 s old: gone
+    swm.reset()
+    assert swm.value == 0.0
+    with pytest.raises(TestbedError):
+        swm.push(0.0, np.nan)
+    swm.push(1.0, 0.0)
+    with pytest.raises(TestbedError, match="back"):
+        swm.push(0.5, 0.0)
+
+
+# --------------------------------------------------------------------------- tightened sets
+def test_rate_bounds_match_hand_computed_values_and_floor():
+    bounds = rate_bounds(residue_sup=2.0, config=CONFIG)
+    assert bounds.bound.shape == (21,)
+    assert bounds.bound[0] == pytest.approx(15.0)
+    # k = 1: 15 - (2/17)(e^0.85 - 1) = 15 - 0.117647059 * 1.339646852
+    assert bounds.bound[1] == pytest.approx(14.842394488, abs=1e-8)
+    for k in range(21):
+        raw = 15.0 - 2.0 / 17.0 * (math.exp(17.0 * k * 0.05) - 1.0)
+        assert bounds.bound[k] == pytest.approx(max(raw, 7.5), rel=1e-12)
+    # (2/17)(e^{0.85 k} - 1) > 7.5  <=>  k > ln(64.75)/0.85 = 4.906: floored from k = 5 on
+    np.testing.assert_array_equal(bounds.floor_hit, np.arange(21) >= 5)
+    assert np.all(bounds.bound >= CONFIG.rate_floor_value)
+
+
+def test_zero_residue_gives_the_nominal_sets():
+    rates = rate_bounds(residue_sup=0.0, config=CONFIG)
+    np.testing.assert_array_equal(rates.bound, 15.0)
+    assert not rates.floor_hit.any()
+    box = input_bounds(residue_sup=0.0, u_min=0.0, u_max=8.5, config=CONFIG)
+    assert (box.lo, box.hi, box.floor_hit) == (0.0, 8.5, False)
+
+
+def test_input_box_shrinks_by_the_residue_with_a_width_floor():
+    box = input_bounds(residue_sup=1.0, u_min=0.0, u_max=8.5, config=CONFIG)
+    assert (box.lo, box.hi) == pytest.approx((1.0, 7.5)) and not box.floor_hit
+    # floor: keep 60 % of the width -> at most 0.2 * 8.5 = 1.7 N per side
+    box = input_bounds(residue_sup=5.0, u_min=0.0, u_max=8.5, config=CONFIG)
+    assert (box.lo, box.hi) == pytest.approx((1.7, 6.8)) and box.floor_hit
+    assert box.lo < PARAMS.hover_thrust < box.hi  # hover stays feasible
+    for residue in np.random.default_rng(1).exponential(5.0, size=50):
+        box = input_bounds(residue_sup=residue, u_min=0.0, u_max=8.5, config=CONFIG)
+        assert box.lo < box.hi
+
+
+def test_tightener_uses_window_suprema_and_counts_floor_hits():
+    tightener = ConstraintTightener(PARAMS)
+    tightener.update(t=0.0, torque_residue=2.0, input_residue=5.0)
+    tightener.update(t=0.004, torque_residue=0.5, input_residue=0.1)
+    sets = tightener.sets()
+    assert sets.torque_residue_sup == 2.0 and sets.input_residue_sup == 5.0
+    assert sets.rate.bound[1] == pytest.approx(14.842394488, abs=1e-8)
+    assert tightener.floor_stats == {"sets": 1, "rate_floor_sets": 1, "rate_floor_stages": 16,
+                                     "input_floor_sets": 1}
+    tightener.update(t=0.04, torque_residue=0.0, input_residue=0.0)  # both large ones expired
+    sets = tightener.sets()
+    assert sets.torque_residue_sup == 0.0 and sets.inputs.lo == 0.0
+    assert tightener.floor_stats["sets"] == 2 and tightener.floor_stats["rate_floor_sets"] == 1
+    tightener.reset()
+    assert tightener.floor_stats["sets"] == 0
+
+
+def test_bad_residues_and_configs_are_rejected():
+    with pytest.raises(TestbedError):
+        rate_bounds(residue_sup=np.nan, config=CONFIG)
+    with pytest.raises(TestbedError):
+        input_bounds(residue_sup=-1.0, u_min=0.0, u_max=8.5, config=CONFIG)
+    with pytest.raises(TestbedError):
+        TighteningConfig(input_min_width_fraction=0.0)
+
+
+# --------------------------------------------------------------------------- Lipschitz
+def test_rate_jacobian_matches_finite_differences():
+    rate, thrusts = np.array([3.0, -7.0, 11.0]), np.full((1, 4), 2.0)
+    h = 1e-6
+    numeric = np.column_stack([
+        (rotational_dynamics(PARAMS, (rate + h * e)[None], thrusts)
+         - rotational_dynamics(PARAMS, (rate - h * e)[None], thrusts))[0] / (2 * h)
+        for e in np.eye(3)])
+    np.testing.assert_allclose(rate_jacobian(PARAMS, rate), numeric, atol=1e-6)
+
+
+def test_lipschitz_estimate_is_reproducible_and_bounded():
+    first = estimate_lipschitz(PARAMS, n_samples=10000, rng=np.random.default_rng(7))
+    again = estimate_lipschitz(PARAMS, n_samples=10000, rng=np.random.default_rng(7))
+    other = estimate_lipschitz(PARAMS, n_samples=10000, rng=np.random.default_rng(8))
+    assert first == again
+    bound = lipschitz_upper_bound(PARAMS)
+    # crude bound: ||I⁻¹|| (||[Ω]× I|| + ||[IΩ]×||) <= (2 I_max / I_min) sqrt(3) Ω_max
+    crude = 2 * max(PARAMS.inertia) / min(PARAMS.inertia) * math.sqrt(3) * 15.0
+    assert first <= bound <= crude and other <= bound
+    # the thesis reports L = 17 from the same procedure; a sampled max is below the sup
+    assert 15.0 < first < bound and abs(first - other) < 2.0
+
+
+def test_torque_residue_of_an_exact_allocation_is_the_tilt_acceleration():
+    """(41) with (48), (53) and an exact allocation: τ_res = ||I_v⁻¹ τ_tilt|| (thesis §4.4.1)."""
+    from controllers.allocation import RotorAllocator
+    from controllers.indi import FilteredSignals, NmpcSetpoint, TiltPrioritizedGains, \
+        TiltPrioritizedINDI
+    from testbed.rotations import quat_from_axis_angle
+
+    gains = TiltPrioritizedGains(normalise_to_disturbance=False)
+    indi = TiltPrioritizedINDI(PARAMS, dt=0.004, gains=gains)
+    alloc = RotorAllocator(PARAMS)
+    omega_f = np.array([1150.0, 1120.0, 1180.0, 1140.0])
+    indi.reset(rotor_speed=omega_f - 5.0, rate=np.array([0.2, -0.1, 0.05]))
+    alloc.reset(omega_prev=omega_f)
+    signals = FilteredSignals(specific_force=np.array([0.4, -0.3, 9.9]),
+                              rate=np.array([0.3, -0.2, 0.1]),
+                              rate_dot=np.array([1.0, -2.0, 0.5]), rotor_speed=omega_f,
+                              quat=quat_from_axis_angle(np.array([1.0, 0.5, 0.0]), 0.1))
+    setpoint = NmpcSetpoint(thrusts=np.array([1.9, 1.8, 1.85, 1.9]), rate=np.zeros(3),
+                            quat=np.array([1.0, 0.0, 0.0, 0.0]))
+    out = indi.step(signals=signals, setpoint=setpoint)
+    result = alloc.allocate(thrust=out.thrust, torque=out.torque)
+    assert result.info["path"] == "exact"
+    tau_res = torque_residue(inertia=PARAMS.inertia_matrix, torque_ext=out.disturbance.torque,
+                             torque_alloc=result.wrench[1:4], torque_nmpc=out.torque_nmpc)
+    assert np.linalg.norm(out.tilt.tilt_accel) > 0.1
+    assert tau_res == pytest.approx(np.linalg.norm(out.tilt.tilt_accel), rel=1e-6)
+    u_res = input_residue(thrusts_cmd=result.thrusts, thrusts_nmpc=setpoint.thrusts)
+    assert u_res == pytest.approx(np.linalg.norm(result.thrusts - setpoint.thrusts))
