@@ -46,12 +46,17 @@ class NMPCSolution:
 
 
 def shift_stages(v: np.ndarray, n: int, block: int) -> np.ndarray:
-    """Drop stage 0 of a stage-major vector of ``n`` blocks of ``block`` (+ a tail), repeat the last."""
+    """Drop stage 0 of ``n`` stage-major blocks of length ``block``, repeat the last block."""
     out = np.empty_like(v)
     out[: (n - 1) * block] = v[block: n * block]
-    out[(n - 1) * block: n * block] = v[(n - 1) * block: n * block]
-    out[n * block:] = v[n * block:]
+    out[(n - 1) * block:] = v[(n - 1) * block:]
     return out
+
+
+def shift_plan(layout: Layout, w: np.ndarray) -> np.ndarray:
+    """w one stage later: x_k <- x_{k+1}, u_k <- u_{k+1}; x_N and u_{N-1} repeated."""
+    x, u, s = layout.unpack(w)
+    return layout.pack(np.vstack([x[1:], x[-1:]]), np.vstack([u[1:], u[-1:]]), np.r_[s[1:], s[-1:]])
 
 
 class NMPCSolverBase(ABC):
@@ -67,6 +72,7 @@ class NMPCSolverBase(ABC):
         self._u_hi = np.full((n, NU), hi)
         self._rate = np.full(n, config.default_rate_bound(params))
         self._w: np.ndarray | None = None  # last accepted solution (or shifted fallback plan)
+        self._failures = 0  # consecutive unsuccessful solves (for rate-limited logging)
 
     @property
     def steps(self) -> int:
@@ -100,6 +106,9 @@ class NMPCSolverBase(ABC):
             return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start,
                                   detail or "non-finite solution")
         self._w = w
+        if self._failures:
+            logger.info("NMPC solved again after %d unsuccessful solves", self._failures)
+            self._failures = 0
         x_plan, u_plan, slack = self.layout.unpack(w)
         return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, "ok", iterations,
                             time.perf_counter() - start, True, float(max(slack.max(), 0.0)), detail)
@@ -116,7 +125,7 @@ class NMPCSolverBase(ABC):
 
     # --- helpers ---------------------------------------------------------------------------
     def _shifted(self) -> np.ndarray:
-        return shift_stages(self._w, self.steps, NX + NU + 1)
+        return shift_plan(self.layout, self._w)
 
     def _fallback(self, reason: str, guess: np.ndarray | None, x0: np.ndarray, u_lo: np.ndarray,
                   u_hi: np.ndarray, start: float, detail: str) -> NMPCSolution:
@@ -124,6 +133,7 @@ class NMPCSolverBase(ABC):
         if guess is not None:
             self._w = guess  # keep shifting it while failures last
             x_plan, u_plan, slack = self.layout.unpack(guess)
+            u_plan = np.clip(u_plan, u_lo, u_hi)  # the bounds may have been tightened since
             status, taken = "fallback_shifted", "shifted previous plan"
             max_slack = float(max(slack.max(), 0.0))
         else:
@@ -133,7 +143,10 @@ class NMPCSolverBase(ABC):
             status, taken, max_slack = "fallback_hover", "hover thrust", 0.0
         if reason == "invalid_state":
             status = "invalid_state"
-        logger.warning("NMPC %s: %s; using the %s", status, detail, taken)
+        self._failures += 1
+        if self._failures == 1 or self._failures % 100 == 0:  # at 100 Hz: once a second at most
+            logger.warning("NMPC %s (%d in a row): %s; using the %s", status, self._failures,
+                           detail, taken)
         return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, status, 0,
                             time.perf_counter() - start, False, max_slack, f"{detail}; {taken}")
 

@@ -42,6 +42,7 @@ import numpy as np
 from testbed.core import TestbedError
 from testbed.plants.quadrotor_model import NOMINAL_DIM, QUAT, RATE, nominal_dynamics
 from testbed.plants.quadrotor_params import QuadrotorParams
+from testbed.rotations import ca_quat_multiply
 
 NX = NOMINAL_DIM  # 13 states
 NU = 4            # rotor thrusts
@@ -66,9 +67,9 @@ class NMPCConfig:
     slack_l1: float = 1.0e4                                  # ρ1, per (rad/s) of rate violation
     slack_l2: float = 1.0e2                                  # ρ2, per (rad/s)^2
     sqp_iterations: int = 1                                  # fast solver: 1 = real-time iteration
-    qp_solver: str = "hpipm"                                 # casadi conic plugin of the fast solver
-    compile: bool = True                                     # fast solver: gcc-compile the linearisation (cached)
-    ipopt_tol: float = 1e-10                                 # reference solver's tolerance
+    qp_solver: str = "hpipm"                                 # casadi conic plugin (hpipm: fastest)
+    compile: bool = True                                     # fast solver: compile linearisation (cached)
+    ipopt_tol: float = 1e-8                                  # reference solver's tolerance (Ipopt's tol)
     ipopt_max_iter: int = 200                                # reference solver's iteration cap
 
     def __post_init__(self) -> None:
@@ -102,7 +103,7 @@ class NMPCConfig:
 
 @dataclass(frozen=True)
 class Layout:
-    """Index arrays of the stage blocks inside ``w`` and ``g`` (shapes in the field names)."""
+    """Index arrays of the stage blocks inside ``w`` and ``g`` (shapes in the field comments)."""
 
     steps: int
     x: np.ndarray   # (N+1, 13) indices of x_k in w
@@ -156,10 +157,7 @@ def state_error(x, x_ref):
     """e(x, x_r) (13): [ζ-ζ_r, v-v_r, q ⊗ q_r^{-1} - [1,0,0,0], Ω-Ω_r] (casadi expressions)."""
     q, qr = x[QUAT], x_ref[QUAT]
     qr_inv = ca.vertcat(qr[0], -qr[1], -qr[2], -qr[3])
-    qe = ca.vertcat(q[0] * qr_inv[0] - q[1] * qr_inv[1] - q[2] * qr_inv[2] - q[3] * qr_inv[3],
-                    q[0] * qr_inv[1] + q[1] * qr_inv[0] + q[2] * qr_inv[3] - q[3] * qr_inv[2],
-                    q[0] * qr_inv[2] - q[1] * qr_inv[3] + q[2] * qr_inv[0] + q[3] * qr_inv[1],
-                    q[0] * qr_inv[3] + q[1] * qr_inv[2] - q[2] * qr_inv[1] + q[3] * qr_inv[0])
+    qe = ca_quat_multiply(q, qr_inv)  # qr is unit norm: its conjugate is its inverse
     return ca.vertcat(x[0:6] - x_ref[0:6], qe - ca.DM([1, 0, 0, 0]), x[RATE] - x_ref[RATE])
 
 

@@ -3,23 +3,30 @@
 Per control step: shift the previous solution by one stage (warm start), linearise the RK4
 dynamics and the soft rate rows at it, build the Gauss-Newton QP in the OCP's stage-wise
 structure, solve it with HPIPM's Riccati interior-point method, take the full step. One
-iteration is RTI; ``NMPCConfig.sqp_iterations > 1`` iterates (stopping when max|Δw| < 1e-9),
-which converges to the same KKT point as Ipopt on the same NLP.
+iteration is RTI; ``NMPCConfig.sqp_iterations > 1`` iterates (stopping when max|Δw| < 5e-8),
+which converges (linearly: Gauss-Newton) to the same KKT point as Ipopt on the same NLP.
 
-Why this route (measured on the 2-core CPU of this project, N = 20, see bench/bench_nmpc.py):
+Why this route (measured on this project's shared 2-core CPU, N = 20, bench/bench_nmpc.py;
+numbers move by ~1.5x with the machine's load):
 
-* QP solver: HPIPM on the uncondensed QP (~0.4-0.6 ms, 3-6 IPM iterations, no failures on the
-  closed-loop sequences) beat condensing in numpy + a dense solver (daqp 0.6 ms, qpOASES
-  0.3-0.4 ms, but condensing alone 0.2-0.4 ms and numpy<->casadi copies ~1 ms), qrqp and
-  proxqp (10-20 ms) and osqp (hundreds of ms to 1e-9). HPIPM's box bounds replace infinite
-  bounds by ``inf``: 1e8 (casadi's default) made early QPs hit the iteration cap, 1e4
-  (a Δw of 10 km or 10^4 rad/s) never did.
+* QP solver, same class, hover scenario: HPIPM on the uncondensed QP 0.6-1.0 ms per RTI step
+  (3-6 IPM iterations), osqp 3.3 ms, proxqp 20 ms, qrqp 32 ms. Condensing in numpy plus a
+  dense solver was no better: daqp 0.6 ms and qpOASES 0.3-0.4 ms for the solve alone, plus the
+  condensing (a 260x80 Gram product, 0.08 ms single-threaded BLAS, 0.4 ms with OpenBLAS
+  threads fighting over 2 cores) and ~1 ms to hand a dense 100x100 H to casadi.
+* HPIPM options: mode "speed" is fastest; "speed_abs" returned wrong QP solutions (the KKT
+  check below caught all of them), "balance"/"robust" cost 1.3-1.6 ms. casadi passes infinite
+  bounds to HPIPM as ``inf`` = 1e8 by default, and 7 % of the closed-loop QPs then hit the
+  iteration cap; with 1e4 (a Δw of 10 km or 10^4 rad/s, never reached) none did.
 * Linearisation: one SX stage function (RK4 Jacobians, Gauss-Newton cost blocks) mapped over
-  the horizon and assembled into the QP's sparse nonzeros by fixed permutations. casadi's
-  VM runs it in ~0.4-0.6 ms; compiled with gcc (0.5-1 s once, cached on disk by
-  :mod:`controllers.nmpc.codegen`) in ~0.05 ms. A full-horizon SX function compiles in ~10 s.
-* Python overhead: casadi's ordinary call converts every numpy argument (~0.1 µs per
-  element, ~0.5 ms a step here); ``Function.buffer()`` on preallocated arrays costs ~1 µs.
+  the horizon and scattered into the QP's sparse nonzeros by fixed permutations. casadi's VM
+  runs it in ~0.6 ms, compiled (~1 s with gcc, once; cached on disk by
+  :mod:`controllers.nmpc.codegen`) in ~0.02 ms. The same as one flat SX function compiles in ~10 s.
+* Calling overhead: an ordinary casadi call converts every numpy argument (~0.1 µs per element,
+  ~0.5 ms per step here, more than the linearisation); ``Function.buffer()`` on preallocated
+  arrays costs ~1 µs. With casadi 3.8.2 the buffer of the bare HPIPM conic returns zeros after
+  its first call, and HPIPM inside an MX Function segfaults unless all its outputs are used, so
+  the whole SQP iteration is one MX Function that uses them all (they feed the KKT check).
 """
 from __future__ import annotations
 
@@ -31,6 +38,7 @@ import numpy as np
 from controllers.nmpc.base import NMPCSolverBase
 from controllers.nmpc.codegen import compiled
 from controllers.nmpc.problem import NG, NU, NX, RATE, NMPCConfig, rk4_step, state_error
+from testbed.core import TestbedError
 from testbed.plants.quadrotor_params import QuadrotorParams
 
 logger = logging.getLogger(__name__)
@@ -42,7 +50,8 @@ QP_OPTIONS = {
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000}},
     "proxqp": {},
 }
-SQP_TOL = 1e-9  # max |Δw| that ends an SQP loop with several iterations
+SQP_TOL = 5e-8  # max |Δw| that ends an SQP loop (HPIPM solves the QP to ~1e-8)
+KKT_TOL = 1e-5  # scaled QP KKT residuals above this count as a failed QP
 
 
 def _perm(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, np.ndarray]:
@@ -51,7 +60,8 @@ def _perm(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.
     return m.sparsity(), np.asarray(m.nonzeros(), dtype=int) - 1
 
 
-def build_qp_function(params: QuadrotorParams, config: NMPCConfig) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
+def build_qp_function(params: QuadrotorParams, config: NMPCConfig
+                      ) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
     """qp_data(w, x0, p, u_lo, u_hi, rate) -> (H, g, A, lba, uba, lbx, ubx) of the QP in Δw.
 
     H and A are returned as nonzero vectors of the two returned sparsities; ``p`` as in
@@ -127,61 +137,79 @@ def build_qp_function(params: QuadrotorParams, config: NMPCConfig) -> tuple[ca.F
     return qp_data, h_sp, a_sp
 
 
+def build_step_function(qp_data: ca.Function, qp: ca.Function, h_sp: ca.Sparsity,
+                        a_sp: ca.Sparsity) -> ca.Function:
+    """step(w, x0, p, u_lo, u_hi, rate) -> (w + Δw, kkt): one SQP iteration in one call.
+
+    ``kkt`` = [stationarity, primal infeasibility, complementarity] of the QP solution,
+    infinity norms; stationarity and complementarity divided by max(1, |g|∞), infeasibility
+    absolute (infinite bounds clipped to ``inf``). casadi cannot report the QP solver's status
+    from inside a Function, so these residuals are the solver-independent success test.
+    """
+    args = [ca.MX.sym(qp_data.name_in(i), qp_data.sparsity_in(i)) for i in range(qp_data.n_in())]
+    h_nz, g, a_nz, lba, uba, lbx, ubx = qp_data(*args)
+    h, a = ca.MX(h_sp, h_nz), ca.MX(a_sp, a_nz)
+    sol = qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx, x0=ca.DM.zeros(h_sp.size1()))
+    dw, lam_a, lam_x = sol["x"], sol["lam_a"], sol["lam_x"]
+    ad = ca.mtimes(a, dw)
+    big = QP_OPTIONS["hpipm"]["inf"]  # finite stand-in for infinite bounds (as HPIPM uses)
+    clip = lambda v: ca.fmin(ca.fmax(v, -big), big)  # noqa: E731
+    stat = ca.norm_inf(ca.mtimes(h, dw) + g + ca.mtimes(a.T, lam_a) + lam_x) / ca.fmax(1, ca.norm_inf(g))
+    prim = ca.mmax(ca.vertcat(clip(lba) - ad, ad - clip(uba), clip(lbx) - dw, dw - clip(ubx), 0))
+    comp = ca.mmax(ca.vertcat(
+        ca.fabs(ca.fmax(lam_a, 0) * (clip(uba) - ad)), ca.fabs(ca.fmin(lam_a, 0) * (ad - clip(lba))),
+        ca.fabs(ca.fmax(lam_x, 0) * (clip(ubx) - dw)), ca.fabs(ca.fmin(lam_x, 0) * (dw - clip(lbx))),
+        0)) / ca.fmax(1, ca.norm_inf(g))
+    return ca.Function("nmpc_sqp_step", args, [args[0] + dw, ca.vertcat(stat, prim, comp), sol["cost"]],
+                       qp_data.name_in(), ["w_next", "kkt", "qp_cost"])
+
+
 class QuadrotorNMPC(NMPCSolverBase):
     """The fast NMPC (RTI + HPIPM). See :class:`controllers.nmpc.base.NMPCSolverBase` for the API."""
 
     def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
         super().__init__(params, config)
+        if not ca.has_conic(config.qp_solver):
+            raise TestbedError(f"NMPCConfig.qp_solver {config.qp_solver!r} is not a casadi conic "
+                               f"plugin of this install; use 'hpipm' (or osqp, qrqp, proxqp)")
         qp_data, h_sp, a_sp = build_qp_function(params, config)
-        self._qp_data = compiled(qp_data, enabled=config.compile)
         opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
-        self._qp = ca.conic("nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
-        n, nw, ng = config.steps, self.layout.nw, self.layout.ng
-        # Preallocated argument/result arrays, bound to casadi buffers (no per-call copies).
-        self._w_in, self._x0_in = np.zeros(nw), np.zeros(NX)
-        self._p_in = np.zeros(NX * (n + 1) + NU * n)
-        self._ulo_in, self._uhi_in, self._rate_in = np.zeros(NU * n), np.zeros(NU * n), np.zeros(n)
-        self._h, self._g, self._a = np.zeros(h_sp.nnz()), np.zeros(nw), np.zeros(a_sp.nnz())
-        self._lba, self._uba, self._lbx, self._ubx = np.zeros(ng), np.zeros(ng), np.zeros(nw), np.zeros(nw)
-        self._dw = np.zeros(nw)
-        self._data_buf, self._data_eval = self._qp_data.buffer()
-        for i, arr in enumerate((self._w_in, self._x0_in, self._p_in, self._ulo_in, self._uhi_in,
-                                 self._rate_in)):
-            self._data_buf.set_arg(i, memoryview(arr))
-        qp_io = (self._h, self._g, self._a, self._lba, self._uba, self._lbx, self._ubx)
-        for i, arr in enumerate(qp_io):
-            self._data_buf.set_res(i, memoryview(arr))
-        self._qp_buf, self._qp_eval = self._qp.buffer()
-        for name, arr in zip(("h", "g", "a", "lba", "uba", "lbx", "ubx"), qp_io):
-            self._qp_buf.set_arg(self._qp.index_in(name), memoryview(arr))
-        # x0 = 0 is the natural guess for Δw; multiplier guesses stay unset (null): HPIPM
-        # warm-starts from them when given, and zeros make its IPM crawl. Every output gets
-        # an array: HPIPM's interface writes its multipliers unconditionally.
-        self._qp_x0 = np.zeros(nw)
-        self._qp_buf.set_arg(self._qp.index_in("x0"), memoryview(self._qp_x0))
-        self._qp_out = {name: np.zeros(self._qp.nnz_out(name)) for name in self._qp.name_out()}
-        self._qp_out["x"] = self._dw
-        for name, arr in self._qp_out.items():
-            self._qp_buf.set_res(self._qp.index_out(name), memoryview(arr))
+        qp = ca.conic("nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
+        self._step = build_step_function(compiled(qp_data, enabled=config.compile), qp, h_sp, a_sp)
+        n = config.steps
+        # Preallocated arrays bound to a casadi FunctionBuffer: no per-call conversions. (The
+        # buffer of the bare conic misbehaves with HPIPM; inside an MX Function it is exact.)
+        self._args = [np.zeros(self._step.nnz_in(i)) for i in range(self._step.n_in())]
+        self._w_in, self._x0_in, self._p_in, self._ulo_in, self._uhi_in, self._rate_in = self._args
+        self._w_next, self._kkt, self._qp_cost = (np.zeros(self._step.nnz_out(i)) for i in range(3))
+        self._buf, self._eval = self._step.buffer()
+        for i, arr in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(arr))
+        for i, arr in enumerate((self._w_next, self._kkt, self._qp_cost)):
+            self._buf.set_res(i, memoryview(arr))
+        assert self._p_in.size == NX * (n + 1) + NU * n
+        logger.debug("RTI NMPC: %d variables, %d constraints, QP %s, H %d nnz, A %d nnz",
+                     self.layout.nw, self.layout.ng, config.qp_solver, h_sp.nnz(), a_sp.nnz())
 
-    def _solve(self, guess, x0, x_ref, u_ref, u_lo, u_hi, rate):
+    def _solve(self, guess: np.ndarray, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
+               u_lo: np.ndarray, u_hi: np.ndarray, rate: np.ndarray
+               ) -> tuple[np.ndarray, int, bool, str]:
         n_iter = self.config.sqp_iterations
-        w = guess.copy()
+        self._w_in[:] = guess
         self._x0_in[:] = x0
         self._p_in[: x_ref.size] = x_ref.ravel()
         self._p_in[x_ref.size:] = u_ref.ravel()
         self._ulo_in[:], self._uhi_in[:], self._rate_in[:] = u_lo.ravel(), u_hi.ravel(), rate
         for it in range(1, n_iter + 1):
-            self._w_in[:] = w
-            self._data_eval()
-            for arr in self._qp_out.values():
-                arr.fill(0.0)  # HPIPM's interface adds into its outputs
-            self._qp_eval()
-            stats = self._qp_buf.stats()
-            if not stats.get("success", False) or not np.all(np.isfinite(self._dw)):
-                detail = {k: stats[k] for k in ("return_status", "iter_count") if k in stats}
-                return w, it, False, f"{self.config.qp_solver} QP failed at SQP iteration {it}: {detail}"
-            w += self._dw
-            if n_iter > 1 and np.max(np.abs(self._dw)) < SQP_TOL:
+            self._eval()
+            stat, prim, comp = self._kkt
+            if not (np.all(np.isfinite(self._w_next)) and stat < KKT_TOL and prim < KKT_TOL
+                    and comp < KKT_TOL):
+                return self._w_in.copy(), it, False, (
+                    f"{self.config.qp_solver} QP not solved at SQP iteration {it}: KKT residuals "
+                    f"stationarity {stat:.2e}, infeasibility {prim:.2e}, complementarity {comp:.2e}")
+            step = np.max(np.abs(self._w_next - self._w_in))
+            self._w_in[:] = self._w_next
+            if step < SQP_TOL:
                 break
-        return w, it, True, ""
+        return self._w_in.copy(), it, True, ""
