@@ -195,7 +195,6 @@ class _WingForces:
         self.p, self.features, self.conditions = params, features, conditions
         self.mass = np.zeros((model.nv, model.nv))
         self.bias = np.zeros(model.nv)
-        self.qacc = np.zeros(model.nv)
         # small-angle mass matrix: (22)'s block, plus the flap column at q = 0 if it has inertia
         data0 = mujoco.MjData(model)
         mujoco.mj_forward(model, data0)
@@ -204,8 +203,8 @@ class _WingForces:
         m0[:2, :2] = params.mass_matrix
         if not features.flap_inertia:
             m0[:2, 2] = 0.0
-        self.m0_inv = np.linalg.inv(m0[:2, :2])
-        self.m0_flap = m0[:2, 2].copy()
+        self.m0_inv = np.linalg.inv(m0[:2, :2]).tolist()
+        self.m0_flap = m0[:2, 2].tolist()
         self.tau = params.servo_time_constant
         self.w = features.servo_bandwidth
         self.last = (0.0, 0.0, 0.0, 0.0, 0.0)  # U, lift, moment, d1, d2 at the last call
@@ -215,13 +214,14 @@ class _WingForces:
         return float(data.qpos[2]) if self.features.flap_inertia else float(data.act[0])
 
     def loads(self, data: mujoco.MjData) -> tuple[float, float, float, float]:
-        """(Q_h, Q_α, lift, moment) at the data's state and time."""
+        """(Q_h, Q_α, lift, moment) at the data's state and time (Python floats)."""
         p = self.p
-        h, alpha = data.qpos[0], data.qpos[1]
-        h_dot, alpha_dot = data.qvel[0], data.qvel[1]
+        h, alpha, beta_hinge = data.qpos.tolist()
+        h_dot, alpha_dot, _ = data.qvel.tolist()
         U, d1, d2 = self.conditions.at(data.time)
         if self.features.aero:
-            lift, moment = wing_model.aero_loads(p, h_dot, alpha, alpha_dot, self.beta(data), U)
+            beta = beta_hinge if self.features.flap_inertia else float(data.act[0])
+            lift, moment = wing_model.aero_loads(p, h_dot, alpha, alpha_dot, beta, U)
         else:
             lift = moment = 0.0
         q_h = -lift - p.plunge_stiffness * h + d1
@@ -235,32 +235,33 @@ class _WingForces:
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         q_h, q_a, _, _ = self.loads(data)
         # flap: follow the servo output act (first-order lag), error poles at -w (double)
-        ref = data.act[0]
-        ref_dot = (data.ctrl[0] - ref) / self.tau
-        beta_dd = (-ref_dot / self.tau + self.w * self.w * (ref - data.qpos[2])
-                   + 2.0 * self.w * (ref_dot - data.qvel[2]))
+        ref = float(data.act[0])
+        ref_dot = (float(data.ctrl[0]) - ref) / self.tau
+        w = self.w
+        beta_dd = (-ref_dot / self.tau + w * w * (ref - float(data.qpos[2]))
+                   + 2.0 * w * (ref_dot - float(data.qvel[2])))
         mujoco.mj_fullM(model, data, self.mass)
         mujoco.mj_rne(model, data, 0, self.bias)
-        M, c = self.mass, self.bias
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.mass.tolist()
+        c0, c1, c2 = self.bias.tolist()
         if self.features.exact_kinematics:
-            r0 = q_h - c[0] - M[0, 2] * beta_dd
-            r1 = q_a - c[1] - M[1, 2] * beta_dd
-            det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-            h_dd = (M[1, 1] * r0 - M[0, 1] * r1) / det
-            a_dd = (M[0, 0] * r1 - M[1, 0] * r0) / det
-            servo = M[2, 0] * h_dd + M[2, 1] * a_dd + M[2, 2] * beta_dd + c[2]
-            data.qfrc_passive[0] += q_h
-            data.qfrc_passive[1] += q_a
-            data.qfrc_passive[2] += servo
+            r0 = q_h - c0 - m02 * beta_dd
+            r1 = q_a - c1 - m12 * beta_dd
+            det = m00 * m11 - m01 * m10
+            h_dd = (m11 * r0 - m01 * r1) / det
+            a_dd = (m00 * r1 - m10 * r0) / det
+            servo = m20 * h_dd + m21 * a_dd + m22 * beta_dd + c2
+            data.qfrc_passive += (q_h, q_a, servo)
         else:  # accelerations of the constant mass matrix; force that makes MuJoCo produce them
-            inv, col = self.m0_inv, self.m0_flap
-            r0 = q_h - col[0] * beta_dd
-            r1 = q_a - col[1] * beta_dd
-            qacc = self.qacc
-            qacc[0] = inv[0, 0] * r0 + inv[0, 1] * r1
-            qacc[1] = inv[1, 0] * r0 + inv[1, 1] * r1
-            qacc[2] = beta_dd
-            data.qfrc_passive[:] += M @ qacc + c
+            (i00, i01), (i10, i11) = self.m0_inv
+            col0, col1 = self.m0_flap
+            r0 = q_h - col0 * beta_dd
+            r1 = q_a - col1 * beta_dd
+            h_dd = i00 * r0 + i01 * r1
+            a_dd = i10 * r0 + i11 * r1
+            data.qfrc_passive += (m00 * h_dd + m01 * a_dd + m02 * beta_dd + c0,
+                                  m10 * h_dd + m11 * a_dd + m12 * beta_dd + c1,
+                                  m20 * h_dd + m21 * a_dd + m22 * beta_dd + c2)
 
 
 class _CommandClamp:
@@ -310,6 +311,12 @@ class MujocoWingPlant:
         self.features = features
         self.dt = dt
         self.max_plunge, self.max_pitch = max_plunge, max_pitch
+        limit = 2.0 if integrator.upper() == "RK4" else 0.5  # explicit stability of the servo loop
+        if features.flap_inertia and features.servo_bandwidth * dt > limit:
+            raise TestbedError(
+                f"servo_bandwidth {features.servo_bandwidth:g} rad/s is too stiff for {integrator} at "
+                f"dt = {dt:g} s (bandwidth * dt must be <= {limit}); use WingFeatures("
+                f"servo_bandwidth={limit / dt:g}) or a smaller step")
         self.model = build_wing_model(self.params, features, dt=dt, integrator=integrator)
         self.data = mujoco.MjData(self.model)
         self._forces = _WingForces(self.model, self.params, features, _as_conditions(conditions))
@@ -440,19 +447,40 @@ class MujocoWingPlant:
         return float(0.5 * v @ self.mass_matrix() @ v + 0.5 * self.params.plunge_stiffness * h * h
                      + self.params.pitch_spring_potential(alpha))
 
-    def transition_matrices(self, *, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-        """mjd_transitionFD at the current state (centred): A (2nv+na)², B (2nv+na, 1).
+    def linearize(self, *, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous-time Jacobians of MuJoCo's dynamics at the current state, central FD.
 
-        Rows/columns: [h, α, β_hinge, ḣ, α̇, β̇_hinge, β_servo] (discrete time, step dt).
+        ``A`` (7, 7) = ∂ẋ/∂x and ``B`` (7, 1) = ∂ẋ/∂β_c over the MuJoCo state
+        x = [h, α, β_hinge, ḣ, α̇, β̇_hinge, β_servo], ẋ = [q̇, qacc, act_dot] from mj_forward
+        (the passive callback included). ``mjd_transitionFD`` refuses RK4 models in MuJoCo 4.0.1,
+        so this is done here. The state is restored afterwards.
         """
-        n = 2 * self.model.nv + self.model.na
-        A, B = np.zeros((n, n)), np.zeros((n, self.model.nu))
-        mujoco.mjd_transitionFD(self.model, self.data, eps, True, A, B, None, None)
+        m, d = self.model, self.data
+        nv, na = m.nv, m.na
+        x0 = np.concatenate([d.qpos, d.qvel, d.act])
+        u0 = d.ctrl.copy()
+
+        def xdot(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:] = x[:nv], x[nv:2 * nv], x[2 * nv:], u
+            mujoco.mj_forward(m, d)
+            return np.concatenate([d.qvel, d.qacc, d.act_dot])
+
+        n = 2 * nv + na
+        A, B = np.zeros((n, n)), np.zeros((n, m.nu))
+        for i in range(n):
+            dx = np.zeros(n)
+            dx[i] = eps
+            A[:, i] = (xdot(x0 + dx, u0) - xdot(x0 - dx, u0)) / (2 * eps)
+        for i in range(m.nu):
+            du = np.zeros(m.nu)
+            du[i] = eps
+            B[:, i] = (xdot(x0, u0 + du) - xdot(x0, u0 - du)) / (2 * eps)
+        xdot(x0, u0)  # restore
         return A, B
 
-    def continuous_eigenvalues(self, *, eps: float = 1e-6) -> np.ndarray:
-        """log(eig(A))/dt of the FD transition matrix at the current state [1/s]."""
-        ev = np.log(np.linalg.eigvals(self.transition_matrices(eps=eps)[0]).astype(complex)) / self.dt
+    def eigenvalues(self, *, eps: float = 1e-6) -> np.ndarray:
+        """Eigenvalues of :meth:`linearize`'s A at the current state [1/s], largest real part first."""
+        ev = np.linalg.eigvals(self.linearize(eps=eps)[0])
         return ev[np.argsort(-ev.real)]
 
 
