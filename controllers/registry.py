@@ -36,3 +36,26 @@ def _pd(scenario):
 
 
 register_controller("pd", _pd, "cascaded geometric PD position controller (exercises the loop)")
+
+
+def _cascade(kind: str, nmpc_attitude: str = "measured"):
+    def factory(scenario):
+        from controllers import quadrotor_cascade as qc
+        cls = {"nmpc": qc.NMPCController, "loosely-coupled": qc.LooselyCoupledController,
+               "tightly-coupled": qc.TightlyCoupledController}[kind]
+        controller = cls(scenario.params, qc.CascadeConfig(nmpc_attitude=nmpc_attitude))
+        if nmpc_attitude != "measured":
+            controller.name = f"{kind}-sf"
+        return controller
+    return factory
+
+
+register_controller("nmpc", _cascade("nmpc"), "NMPC alone at 100 Hz, optimal thrusts straight to the rotors")
+register_controller("loosely-coupled", _cascade("loosely-coupled"),
+                    "SOTA baseline (Sun et al. 2022): NMPC + attitude-only INDI, nominal constraints")
+register_controller("tightly-coupled", _cascade("tightly-coupled"),
+                    "ours: NMPC + position & tilt-prioritised INDI with residue-tightened constraints")
+register_controller("loosely-coupled-sf", _cascade("loosely-coupled", "specific_force"),
+                    "loosely-coupled, the NMPC given the specific-force-equivalent attitude (our addition)")
+register_controller("tightly-coupled-sf", _cascade("tightly-coupled", "specific_force"),
+                    "tightly-coupled, the NMPC given the specific-force-equivalent attitude (our addition)")

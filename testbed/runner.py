@@ -2,24 +2,21 @@
 the demo, sweeps and the Python API share."""
 from __future__ import annotations
 
-from functools import partial
-
 from testbed.loop import RunSpec, simulate
-from testbed.metrics import quadrotor_metrics
 from testbed.results import RunResult
 
 
 def run_scenario(scenario, controller, *, plant: str = "mujoco", seed: int = 0,
                  progress: bool = False) -> RunResult:
-    """Build ``scenario`` on ``plant`` ('mujoco' or 'analytic'), fly ``controller``, return the result."""
+    """Build ``scenario`` on ``plant`` ('mujoco' or 'analytic'), fly ``controller``, return the result.
+
+    A scenario is any registered object with ``name``, ``duration``, ``build(plant, seed=)`` ->
+    (plant, sensor suite, reference, initial state), ``config()`` and ``metrics(series, reference)``."""
     plant_obj, suite, reference, x0 = scenario.build(plant, seed=seed)
     try:
         spec = RunSpec(duration=scenario.duration, seed=seed, scenario=scenario.name,
                        config={**scenario.config(), "plant": plant, "controller": controller.name})
-        p = scenario.params
-        metrics = partial(quadrotor_metrics, rate_limit=p.body_rate_max,
-                          rotor_speed_bounds=(p.rotor_speed_min, p.rotor_speed_max))
         return simulate(plant_obj, suite, controller, reference, spec, initial_state=x0,
-                        metrics=metrics, progress=progress)
+                        metrics=scenario.metrics, progress=progress)
     finally:
         plant_obj.close()

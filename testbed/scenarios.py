@@ -12,9 +12,9 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.base import HoverReference
 from testbed.core import TestbedError
-from testbed.disturbances import NO_WRENCH, Wrench
+from testbed.metrics import quadrotor_metrics
+from testbed.disturbances import NO_WRENCH, Constant, Wrench
 from testbed.plants.quadrotor import MujocoQuadrotor
 from testbed.plants.quadrotor_analytic import AnalyticQuadrotor
 from testbed.plants.quadrotor_mjcf import QuadrotorModelConfig
@@ -24,6 +24,18 @@ from testbed.plants.quadrotor_sensors import quadrotor_sensors
 from testbed.sensors import SensorSuite, SensorSuiteConfig
 
 PLANTS = ("mujoco", "analytic")
+
+
+def hover_reference(position=(0.0, 0.0, 2.0), *, yaw: float = 0.0, duration: float = 30.0,
+                    params: QuadrotorParams = QuadrotorParams()):
+    """Hold ``position`` [m] at ``yaw`` [rad]: a full (flatness) reference, NMPC horizon included."""
+    from testbed.references.reference import Reference
+    t = np.arange(0.0, duration + 1e-9, 0.01)
+    n = t.size
+    zeros3 = np.zeros((n, 3))
+    return Reference.from_flat_outputs(name="hover", t=t, position=np.tile(position, (n, 1)), velocity=zeros3,
+                                       acceleration=zeros3, jerk=zeros3, snap=zeros3, yaw=np.full(n, yaw),
+                                       yaw_rate=np.zeros(n), yaw_acc=np.zeros(n), params=params)
 
 
 @dataclass(frozen=True)
@@ -51,6 +63,11 @@ class QuadrotorScenario:
                 "slung_load": self.params.slung_load.__dict__, "sensors": repr(self.sensors),
                 "disturbance": repr(self.disturbance), "initial_offset": self.initial_offset}
 
+    def metrics(self, series: dict, reference) -> dict[str, float]:
+        p = self.params
+        return quadrotor_metrics(series, reference, rate_limit=p.body_rate_max,
+                                 rotor_speed_bounds=(p.rotor_speed_min, p.rotor_speed_max))
+
     def build(self, plant: str = "mujoco", *, seed: int = 0):
         """(plant, sensor suite, reference, initial state) ready for :func:`testbed.loop.simulate`."""
         if plant not in PLANTS:
@@ -73,14 +90,15 @@ class QuadrotorScenario:
 _REGISTRY: dict[str, QuadrotorScenario] = {}
 
 
-def register(scenario: QuadrotorScenario) -> QuadrotorScenario:
+def register(scenario):
+    """Register any scenario object (QuadrotorScenario, WingScenario, ...) under its name."""
     if scenario.name in _REGISTRY:
         raise TestbedError(f"scenario '{scenario.name}' is already registered")
     _REGISTRY[scenario.name] = scenario
     return scenario
 
 
-def get_scenario(name: str) -> QuadrotorScenario:
+def get_scenario(name: str):
     try:
         return _REGISTRY[name]
     except KeyError:
@@ -96,8 +114,11 @@ def scenario_names(tag: str | None = None) -> list[str]:
 
 register(QuadrotorScenario(
     "hover_offset", "recover hover from a 1 m offset in x (drag on, no load)", 5.0,
-    HoverReference, initial_offset=(1.0, 0.0, 0.0), tags=("basic",)))
+    hover_reference, initial_offset=(1.0, 0.0, 0.0), tags=("basic",)))
 register(QuadrotorScenario(
     "hover_slung_load", "hover with the 3 N slung load, starting 1 m off", 5.0,
-    HoverReference, model=QuadrotorModelConfig(slung_load=True), initial_offset=(1.0, 0.0, 0.0),
+    hover_reference, model=QuadrotorModelConfig(slung_load=True), initial_offset=(1.0, 0.0, 0.0),
     tags=("basic", "slung_load")))
+register(QuadrotorScenario(
+    "hover_lateral_force", "hold hover against a constant 2 N lateral force (inertial x)", 6.0,
+    hover_reference, disturbance=Wrench(force=Constant((2.0, 0.0, 0.0))), tags=("basic",)))
