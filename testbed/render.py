@@ -24,7 +24,7 @@ from testbed.core import TestbedError
 log = logging.getLogger(__name__)
 
 QUAD_CAMERAS = ("chase", "overview")
-WING_CAMERAS = ("side",)
+WING_CAMERAS = ("side", "three_quarter")
 _GL_HINT = ("install the software renderer with `sudo apt-get install -y libosmesa6` (Debian/Ubuntu), "
             "or set MUJOCO_GL=egl on a machine with EGL")
 
@@ -239,3 +239,45 @@ def iter_frames(path: str | Path) -> Iterator[np.ndarray]:
             yield frame
     finally:
         reader.close()
+
+
+# --- wing section ---------------------------------------------------------------------------
+def render_wing_run(result, out: str | Path, spec: VideoSpec = VideoSpec(camera="side"), *,
+                    params="default", progress: bool = False) -> Path:
+    """Render a wing RunResult (either plant) with the MuJoCo wing as a puppet: plunge, pitch
+    and flap motion seen from the side, with t, h, α, β in the overlay."""
+    from testbed.plants.wing import MujocoWingPlant
+
+    spec.check(WING_CAMERAS)
+    out = check_output_path(out)
+    puppet = MujocoWingPlant(params=params)
+    try:
+        renderer = make_renderer(puppet.model, width=spec.width, height=spec.height)
+        t_log, states = result.series["time"], result.series["state"]
+        dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+        writer = _open_writer(out, spec.fps)
+        times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
+        bar = _bar(len(times), "render", progress)
+        limit = puppet.params.flap_limit
+        try:
+            for t in times:
+                x = states[min(int(round(t / dt_log)), len(states) - 1)].copy()
+                x[4] = np.clip(x[4], -limit, limit)
+                puppet.reset(x)
+                renderer.update_scene(puppet.data, camera=spec.camera)
+                frame = renderer.render()
+                if spec.overlay:
+                    frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
+                                             f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
+                                             f"flap {np.degrees(x[4]):+6.2f} deg"])
+                writer.append_data(frame)
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            writer.close()
+            if bar is not None:
+                bar.close()
+            renderer.close()
+    finally:
+        puppet.close()
+    return out

@@ -90,3 +90,27 @@ def test_missing_gl_library_names_the_package(monkeypatch):
     model = mujoco.MjModel.from_xml_string("<mujoco/>")
     with pytest.raises(TestbedError, match="libosmesa6"):
         make_renderer(model, width=64, height=64)
+
+
+def test_wing_video_shows_the_section_moving(tmp_path):
+    from testbed.core import Command, ExitStatus
+    from testbed.plants.wing import MujocoWingPlant
+    from testbed.render import render_wing_run
+    from testbed.results import RunResult
+    plant = MujocoWingPlant(conditions=12.0)
+    xs, ts = [plant.state], [0.0]
+    for _ in range(1000):
+        plant.step(Command(np.array([0.0])))
+        xs.append(plant.state)
+        ts.append(plant.time)
+    plant.close()
+    result = RunResult("wing", "open-loop", "mujoco", ExitStatus.FINISHED, "", 0, {},
+                       {"time": np.array(ts), "state": np.array(xs)})
+    path = render_wing_run(result, tmp_path / "w.mp4", VideoSpec(camera="side", width=320, height=240, fps=10,
+                                                                  overlay=False))
+    frames = [f.astype(float) for f in iter_frames(path)]
+    assert len(frames) == 10
+    # the pitching, plunging section changes the picture from frame to frame
+    assert np.abs(frames[0] - frames[3]).mean() > 0.5
+    with pytest.raises(TestbedError, match="unknown camera 'chase'"):
+        render_wing_run(result, tmp_path / "x.mp4", VideoSpec(camera="chase"))
