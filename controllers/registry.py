@@ -59,3 +59,17 @@ register_controller("loosely-coupled-sf", _cascade("loosely-coupled", "specific_
                     "loosely-coupled, the NMPC given the specific-force-equivalent attitude (our addition)")
 register_controller("tightly-coupled-sf", _cascade("tightly-coupled", "specific_force"),
                     "tightly-coupled, the NMPC given the specific-force-equivalent attitude (our addition)")
+
+
+def _wing(kind: str):
+    def factory(scenario):
+        from controllers.wing.controllers import controller_for
+        return controller_for(kind, scenario)
+    return factory
+
+
+register_controller("wing-nmpc", _wing("wing-nmpc"),
+                    "wing section: nominal NMPC (26) at 33.33 Hz, |β_c| <= 10 deg")
+register_controller("wing-tightly-coupled", _wing("wing-tightly-coupled"),
+                    "wing section, ours: NMPC + INDI (27)-(31) + allocation (32)-(33) at 100 Hz, "
+                    "input bound tightened by u_res")

@@ -23,7 +23,9 @@ def quadrotor_metrics(series: dict[str, np.ndarray], reference, *, rate_limit: f
         return {}
     points = [reference.sample(float(ti)) for ti in t]
     ref_pos = np.array([p.position for p in points])
-    ref_yaw = np.array([p.yaw for p in points])
+    # heading of the reference attitude where the reference has one (inverted flight: ZYX yaw of
+    # the attitude is π while the flat-output ψ_r is 0), else the flat output ψ_r
+    ref_yaw = np.array([yaw_of(p.quaternion[None, :])[0] if hasattr(p, "quaternion") else p.yaw for p in points])
     err = np.linalg.norm(x[:, POS] - ref_pos, axis=1)
     heading = np.abs(wrap_angle(yaw_of(x[:, QUAT]) - ref_yaw))
     rates = np.abs(x[:, RATE])

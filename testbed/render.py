@@ -148,7 +148,7 @@ def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = Vi
     spec.check(QUAD_CAMERAS)
     out = check_output_path(out)
     reference = reference if reference is not None else scenario.reference()
-    gates = tuple(getattr(reference, "gates", ()) or ())
+    gates = tuple(getattr(scenario, "gates", ()) or ())
     puppet = MujocoQuadrotor(scenario.params, scenario.model.with_gates(gates) if gates else scenario.model)
     try:
         renderer = make_renderer(puppet.model, width=spec.width, height=spec.height)

@@ -52,6 +52,7 @@ class QuadrotorScenario:
     disturbance: Wrench = NO_WRENCH
     initial_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, from the reference start
     tags: tuple[str, ...] = ()
+    gates: tuple[tuple[float, float, float, float], ...] = ()  # (x, y, z, yaw) [m, rad], shown in videos
 
     def with_(self, **changes) -> "QuadrotorScenario":
         return replace(self, **changes)
@@ -82,7 +83,7 @@ class QuadrotorScenario:
             p = MujocoQuadrotor(self.params, self.model, disturbance=self.disturbance)
         else:
             p = AnalyticQuadrotor(self.params, self.model.features(), dt=self.model.timestep,
-                                  disturbance=self.disturbance)
+                                  disturbance=self.disturbance, crash_height=self.model.crash_height)
         suite = SensorSuite(self.sensors, physics_dt=p.dt, rng=np.random.default_rng(seed))
         return p, suite, reference, x0
 
@@ -122,3 +123,72 @@ register(QuadrotorScenario(
 register(QuadrotorScenario(
     "hover_lateral_force", "hold hover against a constant 2 N lateral force (inertial x)", 6.0,
     hover_reference, disturbance=Wrench(force=Constant((2.0, 0.0, 0.0))), tags=("basic",)))
+
+# The wing scenarios register themselves on import. testbed.wing_scenarios imports register()
+# and PLANTS from this module, both defined above, so importing it last is cycle-safe.
+import testbed.wing_scenarios  # noqa: E402,F401
+
+
+# --- the thesis' scenarios (SPEC §8-9) ------------------------------------------------------
+TABLE8_LEVELS = {  # name -> (force amplitude [N], torque amplitude [N m]); 1 - cos over 5 s
+    "baseline": (0.0, 0.0), "torque0.1": (0.0, 0.1), "torque0.2": (0.0, 0.2), "torque0.3": (0.0, 0.3),
+    "force5": (5.0, 0.0), "force10": (10.0, 0.0), "force15": (15.0, 0.0)}
+
+
+def one_minus_cos_wrench(*, force: float = 0.0, torque: float = 0.0, duration: float = 5.0) -> Wrench:
+    """Table VIII disturbances: 1 - cos pulses over the first ``duration`` s, peak at the middle;
+    ``force`` [N] on inertial x and on -z, ``torque`` [N m] on body x and y."""
+    from testbed.disturbances import OneMinusCosPulse
+    if force == 0.0 and torque == 0.0:
+        return NO_WRENCH
+    f = OneMinusCosPulse(force, (1.0, 0.0, -1.0), 0.0, duration) if force else Constant((0.0, 0.0, 0.0))
+    m = OneMinusCosPulse(torque, (1.0, 1.0, 0.0), 0.0, duration) if torque else Constant((0.0, 0.0, 0.0))
+    return Wrench(force=f, torque=m)
+
+
+def _reference_factory(name: str, *, check: bool = True):
+    def load():
+        if check:
+            from testbed.references import load_reference
+            return load_reference(name)
+        from testbed.references import ellipse_reference
+        return ellipse_reference(name, check=False)
+    return load
+
+
+def _race_gates(name: str) -> tuple:
+    from testbed.references.race import race_gate_directions, race_gates
+    gates, dirs = race_gates(name), race_gate_directions(name)
+    return tuple((float(g[0]), float(g[1]), float(g[2]), float(np.arctan2(d[1], d[0])))
+                 for g, d in zip(gates, dirs))
+
+
+def _race_duration(name: str) -> float:
+    from testbed.references.race import race_metadata
+    return float(race_metadata(name)["duration"])
+
+
+def _register_thesis_scenarios() -> None:
+    for k in (1, 2, 3):
+        name = f"race{k}"
+        base = QuadrotorScenario(name, f"RACE{k}: the 7-gate track at up to {5 + 5 * k} m/s, drag as the "
+                                 "unknown disturbance", _race_duration(name), _reference_factory(name),
+                                 tags=("race", "table6"), gates=_race_gates(name))
+        register(base)
+        register(base.with_(name=f"{name}_slung_load", description=base.description.replace(
+            "drag as the unknown disturbance", "with the unknown 3 N slung load (and drag)"),
+            model=QuadrotorModelConfig(slung_load=True), tags=("race", "table7", "slung_load")))
+    from testbed.references.ellipses import ELLIPSE_CASES, DURATION
+    # The thesis flies all 76 ellipses of Tables 4.3-4.4 and counts the constraint violations;
+    # our own check finds 13 vertical ones infeasible (thrust ~0 at the top where a/n ≈ g), so
+    # these scenarios skip the pre-flight refusal and the run records what happens. The thesis
+    # has no floor either (vertical ellipses reach z < 0 around its 5 m centre).
+    for case in ELLIPSE_CASES:
+        kind = "horizontal" if case.orientation == "h" else "vertical"
+        register(QuadrotorScenario(case.name, f"{kind} ellipse n={case.n:g}, V={case.v_max:g} m/s, "
+                                   f"a={case.a_max:g} m/s² (Table VIII grid)", DURATION,
+                                   _reference_factory(case.name, check=False),
+                                   model=QuadrotorModelConfig(crash_height=None), tags=("ellipse", "table8")))
+
+
+_register_thesis_scenarios()

@@ -62,12 +62,14 @@ def item(scenario: str, controller: str, *, seed: int = 0, plant: str = "mujoco"
 # --- overrides --------------------------------------------------------------------------------
 def apply_overrides(scenario, overrides: Iterable[tuple[str, Any]]):
     """A copy of ``scenario`` with dotted overrides applied. Known roots: ``duration``,
-    ``params.<field>``, ``slung_load.<field>``, ``model.<field>``, ``sensors.noise`` (bool).
+    ``params.<field>``, ``slung_load.<field>``, ``model.<field>``, ``sensors.noise`` (bool),
+    ``disturbance.force`` [N] / ``disturbance.torque`` [N m] (the Table VIII 1 - cos pulses).
     An unknown name is a clear error listing the valid ones."""
     from dataclasses import fields, replace
 
     from testbed.plants.quadrotor_sensors import quadrotor_sensors
 
+    pulses: dict[str, float] = {}
     for name, value in overrides:
         root, _, leaf = name.partition(".")
         if root == "duration" and not leaf:
@@ -82,13 +84,18 @@ def apply_overrides(scenario, overrides: Iterable[tuple[str, Any]]):
         elif root == "model":
             _check_field(scenario.model, leaf, name)
             scenario = scenario.with_(model=replace(scenario.model, **{leaf: value}))
+        elif root == "disturbance" and leaf in ("force", "torque"):
+            pulses[leaf] = float(value)
         elif name == "sensors.noise":
             scenario = scenario.with_(sensors=quadrotor_sensors(noise=bool(value)))
         else:
-            valid = ["duration", "sensors.noise"] + [f"params.{f.name}" for f in fields(scenario.params)] + \
+            valid = ["duration", "sensors.noise", "disturbance.force", "disturbance.torque"] + [f"params.{f.name}" for f in fields(scenario.params)] + \
                     [f"slung_load.{f.name}" for f in fields(scenario.params.slung_load)] + \
                     [f"model.{f.name}" for f in fields(scenario.model)]
             raise TestbedError(f"unknown sweep parameter '{name}'; valid names: {', '.join(valid)}")
+    if pulses:
+        from testbed.scenarios import one_minus_cos_wrench
+        scenario = scenario.with_(disturbance=one_minus_cos_wrench(**pulses))
     return scenario
 
 

@@ -46,8 +46,9 @@ def test_model_compiles_and_steps_without_warnings(name, make_plant, rng):
 
 
 def test_every_shipped_xml_loads_on_its_own():
+    from testbed.plants.mujoco_callbacks import compile_model
     for path in sorted(quadrotor_mjcf.model_dir().glob("*.xml")):
-        model = mujoco.MjModel.from_xml_path(str(path))
+        model = compile_model(path=str(path))  # safe even while another plant's callback is live
         data = mujoco.MjData(model)
         mujoco.mj_resetDataKeyframe(model, data, model.key("hover").id)
         mujoco.mj_step(model, data)

@@ -87,7 +87,8 @@ def test_missing_gl_library_names_the_package(monkeypatch):
     def broken(*a, **k):
         raise AttributeError("'NoneType' object has no attribute 'glGetError'")
     monkeypatch.setattr(mujoco, "Renderer", broken)
-    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    from testbed.plants.mujoco_callbacks import compile_model
+    model = compile_model("<mujoco/>")
     with pytest.raises(TestbedError, match="libosmesa6"):
         make_renderer(model, width=64, height=64)
 

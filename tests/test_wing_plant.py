@@ -13,6 +13,7 @@ import pytest
 
 from testbed.core import Command, ExitStatus, Measurement, SimulationEnded, TestbedError
 from testbed.plants import wing_model
+from testbed.plants.mujoco_callbacks import compile_model
 from testbed.plants.wing import (SCENE_XML, AnalyticWingPlant, MujocoWingPlant,
                                  PitchAccelerationEstimator, WingFeatures, simulate_reference,
                                  wing_sensor_config)
@@ -33,7 +34,7 @@ def run(plant, n: int, command: Command = ZERO) -> np.ndarray:
 
 # --- model -------------------------------------------------------------------------------
 def test_shipped_scene_compiles_and_steps_one_second_without_warning():
-    model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    model = compile_model(path=str(SCENE_XML))
     data = mujoco.MjData(model)
     data.qpos[:] = [-0.02, 10 * DEG, 0.0]
     mujoco.mj_step(model, data, nstep=1000)
@@ -49,7 +50,7 @@ def test_shipped_scene_compiles_and_steps_one_second_without_warning():
 
 
 def test_shipped_xml_holds_the_default_parameters():
-    raw = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    raw = compile_model(path=str(SCENE_XML))
     with MujocoWingPlant(features=WingFeatures.high_fidelity()) as plant:
         built = plant.model
         np.testing.assert_allclose(raw.body_mass, built.body_mass, rtol=1e-12)

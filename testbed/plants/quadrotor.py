@@ -86,6 +86,7 @@ class MujocoQuadrotor:
         self._kd = tuple(p.drag_coeffs)
         self._kh = p.drag_quadratic
         self._drag = config.drag
+        self._floor = config.crash_height
         load = p.slung_load
         self._cable = (load.cable_length, load.stiffness, load.damping)
         self.cable_tension = 0.0
@@ -197,10 +198,11 @@ class MujocoQuadrotor:
         speed_sq = float(qvel[0:3] @ qvel[0:3])   # NaN propagates into the comparisons below
         if not (speed_sq < MAX_SPEED ** 2 and float(qvel[3:6] @ qvel[3:6]) < MAX_BODY_RATE ** 2):
             self._raise_bad_state(d)
-        if d.qpos[2] < FLOOR_HEIGHT:
+        floor = self._floor
+        if floor is not None and d.qpos[2] < floor:
             raise SimulationEnded(ExitStatus.CRASHED, f"vehicle reached the floor (z = {d.qpos[2]:.3f} m)",
                                   time=d.time)
-        if self._load_qpos is not None and d.qpos[self._load_qpos[2]] < FLOOR_HEIGHT:
+        if floor is not None and self._load_qpos is not None and d.qpos[self._load_qpos[2]] < floor:
             raise SimulationEnded(ExitStatus.CRASHED, "payload reached the floor", time=d.time)
         if int(d.warning.number.sum()) != self._warnings_seen:
             names = [mujoco.mjtWarning(i).name for i, n in enumerate(d.warning.number) if n]

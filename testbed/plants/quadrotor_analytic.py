@@ -43,13 +43,14 @@ class AnalyticQuadrotor:
 
     def __init__(self, params: QuadrotorParams = QuadrotorParams(),
                  features: QuadFeatures = QuadFeatures(), *, dt: float = 0.002,
-                 disturbance: Wrench = NO_WRENCH) -> None:
+                 disturbance: Wrench = NO_WRENCH, crash_height: float | None = FLOOR_HEIGHT) -> None:
         if not dt > 0:
             raise TestbedError(f"physics step must be > 0 s, got {dt!r}")
         self.params = params
         self.features = features
         self.dt = dt
         self.disturbance = disturbance
+        self._floor = crash_height
         self._f = full_dynamics(params, features)
         self._rk4 = rk4_step_function(params, features)
         self._x = np.zeros(features.state_dim)
@@ -100,10 +101,10 @@ class AnalyticQuadrotor:
             raise SimulationEnded(ExitStatus.NAN, "non-finite state", time=self._t)
         if np.abs(x[VEL]).max() > MAX_SPEED or np.abs(x[RATE]).max() > MAX_BODY_RATE:
             raise SimulationEnded(ExitStatus.DIVERGED, "speed or body rate out of bounds", time=self._t)
-        if x[POS][2] < FLOOR_HEIGHT:
+        if self._floor is not None and x[POS][2] < self._floor:
             raise SimulationEnded(ExitStatus.CRASHED, f"vehicle reached the floor (z = {x[2]:.3f} m)",
                                   time=self._t)
-        if self.features.slung_load and x[LOAD_POS][2] < FLOOR_HEIGHT:
+        if self._floor is not None and self.features.slung_load and x[LOAD_POS][2] < self._floor:
             raise SimulationEnded(ExitStatus.CRASHED, "payload reached the floor", time=self._t)
 
     def derivatives(self) -> tuple[np.ndarray, float]:

@@ -38,6 +38,7 @@ class QuadrotorModelConfig:
     timestep: float = 0.002        # s (500 Hz)
     integrator: str = "RK4"        # "RK4", "implicitfast", "implicit" or "Euler"
     gates: tuple[tuple[float, ...], ...] = ()   # RACE gates as (x, y, z, yaw) [m, rad]
+    crash_height: float | None = 0.0   # m: the run ends CRASHED below it; None: no floor (free space)
 
     def with_gates(self, gates) -> "QuadrotorModelConfig":
         """A copy showing ``gates`` ((x, y, z[, yaw]) each) as visual-only frames."""

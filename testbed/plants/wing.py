@@ -382,6 +382,10 @@ class MujocoWingPlant:
                 "U": U, "lift": lift, "moment": moment, "d_lift": d1, "d_moment": d2,
                 "servo_output": float(self.data.act[0])}
 
+    def log_extras(self) -> dict[str, float]:
+        """:attr:`info` as floats, for the loop's per-step log (flag and count as 0/1, n)."""
+        return {key: float(value) for key, value in self.info.items()}
+
     def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> None:
         """Set [h, α, ḣ, α̇, β] (default: the thesis' initial state); servo at rest at β."""
         x = INITIAL_STATE if state is None else np.asarray(state, dtype=float).reshape(-1)
@@ -538,6 +542,13 @@ class AnalyticWingPlant:
         lift, moment = wing_model.aero_loads(self.params, self._x[2], self._x[1], self._x[3], self._x[4], U)
         return {"command_clamped": self._clamp.last_clamped, "clamp_count": self._clamp.count,
                 "U": U, "lift": float(lift), "moment": float(moment), "d_lift": d1, "d_moment": d2}
+
+    def log_extras(self) -> dict[str, float]:
+        """:attr:`info` as floats, for the loop's per-step log (flag and count as 0/1, n)."""
+        return {key: float(value) for key, value in self.info.items()}
+
+    def close(self) -> None:
+        """Nothing to release (same interface as :class:`MujocoWingPlant`)."""
 
     def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> None:
         x = INITIAL_STATE if state is None else np.asarray(state, dtype=float).reshape(-1)

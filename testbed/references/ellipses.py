@@ -22,7 +22,8 @@ import numpy as np
 
 from testbed.core import TestbedError
 from testbed.plants.quadrotor_params import QuadrotorParams
-from testbed.references.reference import Reference, check_feasible, feasibility_report
+from testbed.references.reference import (FeasibilityReport, Reference, check_feasible,
+                                          feasibility_report)
 
 ELLIPTICITIES = (1, 2, 5)
 SPEEDS = (5, 10, 15, 20)                 # V_max [m/s]
@@ -48,7 +49,8 @@ class EllipseCase:
 
     def __post_init__(self) -> None:
         if self.orientation not in ("h", "v"):
-            raise TestbedError(f"EllipseCase.orientation must be 'h' or 'v', got {self.orientation!r}")
+            raise TestbedError("EllipseCase.orientation must be 'h' or 'v', got "
+                               f"{self.orientation!r}")
         if not (self.n >= 1 and self.v_max > 0 and self.a_max > 0):
             raise TestbedError(f"EllipseCase needs n >= 1, v_max > 0, a_max > 0; got {self}")
 
@@ -70,6 +72,10 @@ class EllipseCase:
     def k(self) -> float:
         """Angular rate a/V [rad/s]."""
         return self.a_max / self.v_max
+
+    def lowest_z(self, centre_height: float = CENTRE_HEIGHT) -> float:
+        """Lowest altitude of the path [m] for the given centre height [m]."""
+        return centre_height - (self.r_min if self.orientation == "v" else 0.0)
 
     @property
     def in_table(self) -> bool:
@@ -105,8 +111,12 @@ def ellipse_case(name: str, *, include_excluded: bool = False) -> EllipseCase:
                        f"e.g. {ELLIPSE_NAMES[0]}, {ELLIPSE_NAMES[-1]}")
 
 
-def ellipse_flat_outputs(case: EllipseCase, t: np.ndarray) -> dict[str, np.ndarray]:
-    """Analytic flat outputs at times t (N,) [s]: position..snap (N, 3), yaw.. (N,)."""
+def ellipse_flat_outputs(case: EllipseCase, t: np.ndarray, *,
+                         centre_height: float = CENTRE_HEIGHT) -> dict[str, np.ndarray]:
+    """Analytic flat outputs at times t (N,) [s]: position..snap (N, 3), yaw.. (N,).
+
+    ``centre_height`` [m]: z of the centre (5 m in the thesis).
+    """
     t = np.asarray(t, dtype=float)
     k, rx, rm = case.k, case.r_max, case.r_min
     s, c = np.sin(k * t), np.cos(k * t)
@@ -114,13 +124,12 @@ def ellipse_flat_outputs(case: EllipseCase, t: np.ndarray) -> dict[str, np.ndarr
     # d^m/dt^m of [sin kt, cos kt]: k^m [sin, cos] rotated by m quarter turns
     sin_d = [s, k * c, -k ** 2 * s, -k ** 3 * c, k ** 4 * s]
     cos_d = [c, -k * s, -k ** 2 * c, k ** 3 * s, k ** 4 * c]
+    height = [centre_height * one] + [zero] * 4
     if case.orientation == "h":
-        derivs = [np.stack([rx * sin_d[m], rm * cos_d[m], CENTRE_HEIGHT * one if m == 0 else zero], 1)
-                  for m in range(5)]
+        derivs = [np.stack([rx * sin_d[m], rm * cos_d[m], height[m]], 1) for m in range(5)]
         yaw, yaw_rate = -np.pi / 2 - k * t, -k * one
     else:
-        derivs = [np.stack([rx * sin_d[m], zero, (CENTRE_HEIGHT if m == 0 else 0.0) + rm * cos_d[m]], 1)
-                  for m in range(5)]
+        derivs = [np.stack([rx * sin_d[m], zero, height[m] + rm * cos_d[m]], 1) for m in range(5)]
         yaw, yaw_rate = zero.copy(), zero.copy()
     return dict(position=derivs[0], velocity=derivs[1], acceleration=derivs[2], jerk=derivs[3],
                 snap=derivs[4], yaw=yaw, yaw_rate=yaw_rate, yaw_acc=zero.copy())
@@ -128,31 +137,37 @@ def ellipse_flat_outputs(case: EllipseCase, t: np.ndarray) -> dict[str, np.ndarr
 
 def ellipse_reference(case: EllipseCase | str, *, params: QuadrotorParams | None = None,
                       dt: float = 0.002, duration: float = DURATION, check: bool = True,
-                      include_excluded: bool = False) -> Reference:
+                      include_excluded: bool = False,
+                      centre_height: float = CENTRE_HEIGHT) -> Reference:
     """The ellipse as a :class:`Reference` on [0, duration] s with step dt [s].
 
     ``check``: run :func:`check_feasible` (raises InfeasibleReferenceError if the vehicle
-    cannot fly it).
+    cannot fly it). ``centre_height`` [m]: the thesis' 5 m puts the bottom of the large
+    vertical ellipses below the floor (:meth:`EllipseCase.lowest_z`); lift it where a floor
+    exists.
     """
     if isinstance(case, str):
         case = ellipse_case(case, include_excluded=include_excluded)
     params = params or QuadrotorParams()
     n = int(round(duration / dt))
     if n < 1 or abs(n * dt - duration) > 1e-9 * duration:
-        raise TestbedError(f"ellipse_reference: duration {duration} s is not a multiple of dt {dt} s")
+        raise TestbedError(f"ellipse_reference: duration {duration} s is not a multiple of "
+                           f"dt {dt} s")
     t = np.linspace(0.0, duration, n + 1)
     ref = Reference.from_flat_outputs(
-        name=case.name, t=t, params=params, **ellipse_flat_outputs(case, t),
+        name=case.name, t=t, params=params,
+        **ellipse_flat_outputs(case, t, centre_height=centre_height),
         metadata=dict(kind="ellipse", orientation=case.orientation, n=case.n,
                       v_max=case.v_max, a_max=case.a_max, r_max=case.r_max,
-                      r_min=case.r_min, k=case.k, in_table=case.in_table))
+                      r_min=case.r_min, k=case.k, in_table=case.in_table,
+                      centre_height=centre_height))
     if check:
         check_feasible(ref, params)
     return ref
 
 
 def feasibility_table(*, params: QuadrotorParams | None = None, dt: float = 0.002,
-                      duration: float = DURATION) -> list[tuple[EllipseCase, "object"]]:
+                      duration: float = DURATION) -> list[tuple[EllipseCase, FeasibilityReport]]:
     """(case, FeasibilityReport) for every case of Tables 4.3-4.4, excluded ones included.
 
     The ellipses are periodic with period 2π/k, so one period (or ``duration`` if shorter)
@@ -179,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'case':26s} {'table':6s} {'ours':6s} {'u_min':>6s} {'u_max':>6s} {'|Ω|max':>7s} "
           f"{'min z':>6s}  first violation")
     for case, rep in rows:
-        min_z = (CENTRE_HEIGHT - case.r_min) if case.orientation == "v" else CENTRE_HEIGHT
+        min_z = case.lowest_z()
         table = "ok" if case.in_table else "x"
         ours = "ok" if rep.ok else "x"
         flag = "" if table == ours else "  <-- disagrees"

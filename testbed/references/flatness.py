@@ -15,8 +15,8 @@ Body rates (from jerk j): ``ċ = z_B·j``, ``ω_x = -y_B·j / c``, ``ω_y = x_B�
 the yaw constraint ``x_B·y_C = 0``: ``ω_z = (ψ̇ x_B·x_C + ω_y z_B·y_C) / (y_B·y_C)``.
 
 Angular acceleration (from snap s): with ``c̈ = z_B·s + c (ω_x² + ω_y²)``,
-``α_x = (c ω_y ω_z - 2 ċ ω_x - y_B·s) / c``, ``α_y = (x_B·s - 2 ċ ω_y - c ω_x ω_z) / c``, and
-α_z from differentiating the yaw constraint once more.
+``α_x = (c ω_y ω_z - 2 ċ ω_x - y_B·s) / c``, ``α_y = (x_B·s - 2 ċ ω_y - c ω_x ω_z) / c``,
+and α_z from differentiating the yaw constraint once more.
 
 Rotor thrusts (4.46), with the thesis' first row read as ``m |a + g e3|`` (SPEC §8):
 ``u_r = G1^{-1} [m c; I_v Ω̇ + Ω × I_v Ω]``.
@@ -143,7 +143,8 @@ def flat_to_state(*, acceleration: np.ndarray, jerk: np.ndarray, snap: np.ndarra
     c = np.linalg.norm(tv, axis=1)
     if np.any(c < _MIN_THRUST_ACC):
         raise FlatnessSingularityError(
-            f"thrust direction undefined (|a + g e3| = 0, free fall) at {_where(c < _MIN_THRUST_ACC)}")
+            "thrust direction undefined (|a + g e3| = 0, free fall) at "
+            f"{_where(c < _MIN_THRUST_ACC)}")
     z_b = tv / c[:, None]
     cp, sp = np.cos(psi), np.sin(psi)
     zeros = np.zeros(n)
@@ -153,7 +154,8 @@ def flat_to_state(*, acceleration: np.ndarray, jerk: np.ndarray, snap: np.ndarra
     nx = np.linalg.norm(x_raw, axis=1)
     if np.any(nx < _MIN_HEADING_NORM):
         raise FlatnessSingularityError(
-            f"heading undefined (body z along y_C, roll ±90 deg) at {_where(nx < _MIN_HEADING_NORM)}")
+            "heading undefined (body z along y_C, roll ±90 deg) at "
+            f"{_where(nx < _MIN_HEADING_NORM)}")
     x_b = x_raw / nx[:, None]
     y_b = np.cross(z_b, x_b)
     rot = np.stack([x_b, y_b, z_b], axis=2)  # columns

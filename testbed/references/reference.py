@@ -274,7 +274,8 @@ def feasibility_report(reference: Reference, params: QuadrotorParams) -> Feasibi
             message = (f"body rate |Ω_{_AXES[k]}| {abs(w[i, k]):.2f} rad/s > "
                        f"{params.body_rate_max:g} rad/s {at}")
     aw = np.abs(w).max(axis=1)
-    imax, imin, iw = int(np.argmax(u.max(axis=1))), int(np.argmin(u.min(axis=1))), int(np.argmax(aw))
+    imax, imin = int(np.argmax(u.max(axis=1))), int(np.argmin(u.min(axis=1)))
+    iw = int(np.argmax(aw))
     return FeasibilityReport(
         name=reference.name, ok=not bad_rows.any(), first_violation=message,
         n_violating_samples=int(bad_rows.sum()), max_thrust=float(u[imax].max()),
