@@ -1,8 +1,9 @@
-"""`make demo`: the main job.
+"""`make demo`: the main job, no arguments needed.
 
-Until the NMPC/INDI controllers land (issue 4) the demo shows the foundation: the fidelity
-report of the MuJoCo quadrotor against its analytic model, and the PD controller carrying the
-slung load on both plants, with a figure comparing them.
+Flies RACE1 with the unknown 3 N slung load under ``tightly-coupled`` (ours) and
+``loosely-coupled`` (the SOTA baseline) on the MuJoCo plant, writes a chase-camera video of each,
+a PNG comparing their position errors (and the cable tension) over time, the two RunResults, and
+prints the thesis' metrics side by side with Table VII.
 """
 from __future__ import annotations
 
@@ -12,50 +13,74 @@ from pathlib import Path
 import numpy as np
 
 from controllers.registry import make_controller
-from testbed.fidelity import run_quadrotor_fidelity
+from testbed.render import VideoSpec, check_output_path, render_quadrotor_run
 from testbed.runner import run_scenario
 from testbed.scenarios import get_scenario
 
+SCENARIO = "race1_slung_load"
+CONTROLLERS = ("tightly-coupled", "loosely-coupled")
+THESIS_TABLE7_RACE1 = {"tightly-coupled": (0.045, 7.14), "loosely-coupled": (0.24, 12.73)}
 
-def _figure(results, path: Path) -> None:
+
+def _position_error(result) -> tuple[np.ndarray, np.ndarray]:
+    scenario = get_scenario(result.scenario)
+    reference = scenario.reference()
+    t = result.series["time"]
+    ref = np.array([reference.sample(float(ti)).position for ti in t])
+    return t, np.linalg.norm(result.series["state"][:, 0:3] - ref, axis=1)
+
+
+def comparison_figure(results: dict, path: Path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for label, r in results.items():
-        t, x = r.series["time"], r.series["state"]
-        axes[0].plot(t, np.linalg.norm(x[:, 0:3] - [0, 0, 2.0], axis=1), label=label)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    for name, r in results.items():
+        t, err = _position_error(r)
+        axes[0].plot(t, err, label=f"{name}: mean {err.mean():.3f} m")
         if "cable_tension" in r.series:
-            axes[1].plot(t, r.series["cable_tension"], label=label)
+            axes[1].plot(t, r.series["cable_tension"], label=name, linewidth=0.8)
     axes[0].set_ylabel("position error [m]")
     axes[1].set_ylabel("cable tension [N]")
     axes[1].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend()
-    fig.suptitle("PD controller, hover with the 3 N slung load from a 1 m offset")
+        ax.legend(fontsize=8)
+    fig.suptitle("RACE1 with an unknown 3 N slung load (MuJoCo plant, drag on)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
 
 
 def run_demo(out: Path) -> int:
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    report = run_quadrotor_fidelity(out / "fidelity_quadrotor")
-    print(f"fidelity report: {report}")
-    scenario = get_scenario("hover_slung_load")
-    results = {}
-    for plant in ("mujoco", "analytic"):
-        r = run_scenario(scenario, make_controller("pd", scenario), plant=plant, progress=True)
-        r.save(out / f"hover_slung_load__pd__{plant}")
-        results[plant] = r
-    _figure(results, out / "hover_slung_load.png")
-    print(f"{'plant':10s} {'status':10s} {'avg pos err [m]':>16s} {'RMSE [m]':>9s} {'RTF':>6s}")
-    for plant, r in results.items():
+    videos = {name: check_output_path(out / f"{SCENARIO}__{name}.mp4") for name in CONTROLLERS}
+    scenario = get_scenario(SCENARIO)
+    t_start = time.perf_counter()
+    results, timing = {}, {}
+    for name in CONTROLLERS:
+        t0 = time.perf_counter()
+        result = run_scenario(scenario, make_controller(name, scenario), progress=True)
+        t1 = time.perf_counter()
+        result.save(out / f"{SCENARIO}__{name}")
+        render_quadrotor_run(result, scenario, videos[name], VideoSpec(), progress=True)
+        timing[name] = (t1 - t0, time.perf_counter() - t1)
+        results[name] = result
+    figure = comparison_figure(results, out / f"{SCENARIO}__position_error.png")
+
+    print(f"\n{SCENARIO}: {scenario.description}, {scenario.duration:.1f} s\n")
+    print(f"{'controller':18s} {'status':9s} {'avg pos err [m]':>15s} {'thesis':>7s} {'heading [deg]':>13s} "
+          f"{'thesis':>7s} {'RMSE [m]':>9s} {'max|Ω| [rad/s]':>14s} {'solve med/p99 [ms]':>18s} "
+          f"{'sim [s]':>8s} {'render [s]':>10s}")
+    for name, r in results.items():
         m = r.metrics
-        print(f"{plant:10s} {r.status.value:10s} {m['avg_position_error']:16.4f} {m['position_rmse']:9.4f} "
-              f"{m['real_time_factor']:6.1f}")
-    print(f"figure: {out / 'hover_slung_load.png'}; demo took {time.perf_counter() - t0:.1f} s")
-    return 0
+        tp, th = THESIS_TABLE7_RACE1[name]
+        print(f"{name:18s} {r.status.value:9s} {m['avg_position_error']:15.3f} {tp:7.3f} "
+              f"{m['avg_heading_error_deg']:13.2f} {th:7.2f} {m['position_rmse']:9.3f} {m['max_body_rate']:14.2f} "
+              f"{1e3 * m['solve_time_median']:8.2f}/{1e3 * m['solve_time_p99']:<9.2f} {timing[name][0]:8.1f} "
+              f"{timing[name][1]:10.1f}")
+    print(f"\nvideos: {', '.join(str(v) for v in videos.values())}\nfigure: {figure}\n"
+          f"results: {out}/*.npz\ndemo took {time.perf_counter() - t_start:.0f} s")
+    return 0 if all(r.finished for r in results.values()) else 3
