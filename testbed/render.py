@@ -90,25 +90,30 @@ def make_renderer(model, *, width: int, height: int):
 
 def _open_writer(path: Path, fps: int):
     import imageio.v2 as imageio
+    # x264 "ultrafast", one thread: on two cores the encoder otherwise competes with the software
+    # rasteriser for the CPU; the files stay small (these scenes are mostly flat colour).
     return imageio.get_writer(str(path), fps=fps, codec="libx264", quality=7, macro_block_size=16,
-                              ffmpeg_log_level="error")
+                              ffmpeg_log_level="error", ffmpeg_params=["-preset", "ultrafast", "-threads", "1"])
 
 
 # --- scene decorations ----------------------------------------------------------------------
 def _add_polyline(scene, points: np.ndarray, rgba, width: float) -> None:
     """Line segments through ``points`` (n, 3) [m]; ``width`` in pixels. Lines cost ~100x less
-    than capsules in software GL."""
+    than capsules in software GL; degenerate segments are skipped."""
     import mujoco
-    for a, b in zip(points[:-1], points[1:]):
-        if scene.ngeom >= scene.maxgeom:
-            return
-        if np.linalg.norm(b - a) < 1e-6:
-            continue
+    points = np.asarray(points, dtype=float)
+    if len(points) < 2:
+        return
+    keep = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
+    starts, ends = points[:-1][keep], points[1:][keep]
+    room = scene.maxgeom - scene.ngeom
+    color = np.asarray(rgba, dtype=np.float32)
+    zeros3, zeros9 = np.zeros(3), np.zeros(9)
+    line = mujoco.mjtGeom.mjGEOM_LINE
+    for a, b in zip(starts[:room], ends[:room]):
         g = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.zeros(9),
-                            np.asarray(rgba, dtype=np.float32))
-        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
-        g.category = mujoco.mjtCatBit.mjCAT_DECOR
+        mujoco.mjv_initGeom(g, line, zeros3, zeros3, zeros9, color)
+        mujoco.mjv_connector(g, line, width, a, b)
         scene.ngeom += 1
 
 
@@ -154,25 +159,30 @@ def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = Vi
         renderer = make_renderer(puppet.model, width=spec.width, height=spec.height)
         t_log, states = result.series["time"], result.series["state"]
         dur = float(t_log[-1]) if len(t_log) else 0.0
-        ref_t = np.linspace(0.0, min(getattr(reference, "duration", dur), max(dur, 1e-3)), 400)
+        dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+        ref_t = np.linspace(0.0, min(getattr(reference, "duration", dur), max(dur, 1e-3)), 150)
         ref_path = np.array([reference.sample(float(t)).position for t in ref_t])
         camera = mujoco.MjvCamera()
         _setup_quad_camera(camera, spec.camera, ref_path, states)
+        grid = _floor_grid(np.vstack([ref_path, states[:, 0:3]]))
         writer = _open_writer(out, spec.fps)
         heading = None
         times = frame_times(dur, spec.fps)
         bar = _bar(len(times), "render", progress)
         try:
             for t in times:
-                k = min(int(round(t / (t_log[1] - t_log[0]))) if len(t_log) > 1 else 0, len(t_log) - 1)
+                k = min(int(round(t / dt_log)), len(t_log) - 1)
                 x = states[k]
                 puppet.set_state(x, time=float(t))
                 if spec.camera == "chase":
                     heading = _chase(camera, x, heading)
                 renderer.update_scene(puppet.data, camera)
+                for a, b in grid:
+                    _add_polyline(renderer.scene, np.array([a, b]), (0.55, 0.6, 0.66, 1.0), 1.0)
                 _add_polyline(renderer.scene, ref_path, (0.1, 0.8, 0.2, 0.8), 2.0)
-                k0 = max(0, k - int(spec.trail_seconds / max(t_log[1] - t_log[0], 1e-9)))
-                trail = states[k0:k + 1:5, 0:3]
+                stride = max(1, int(round(0.05 / dt_log)))  # a trail point every 50 ms
+                k0 = max(0, k - int(spec.trail_seconds / dt_log))
+                trail = np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]])
                 if len(trail) > 1:
                     _add_polyline(renderer.scene, trail, (0.15, 0.45, 1.0, 1.0), 3.0)
                 frame = renderer.render()
@@ -192,6 +202,15 @@ def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = Vi
     finally:
         puppet.close()
     return out
+
+
+def _floor_grid(points: np.ndarray, *, spacing: float = 2.0, margin: float = 6.0) -> list:
+    """2 m floor grid lines covering the flight area (lines are nearly free to draw)."""
+    lo = np.floor(points[:, :2].min(axis=0) - margin)
+    hi = np.ceil(points[:, :2].max(axis=0) + margin)
+    lines = [((x, lo[1], 0.001), (x, hi[1], 0.001)) for x in np.arange(lo[0], hi[0] + 1e-9, spacing)]
+    lines += [((lo[0], y, 0.001), (hi[0], y, 0.001)) for y in np.arange(lo[1], hi[1] + 1e-9, spacing)]
+    return [(np.array(a), np.array(b)) for a, b in lines]
 
 
 def _setup_quad_camera(camera, kind: str, ref_path: np.ndarray, states: np.ndarray) -> None:

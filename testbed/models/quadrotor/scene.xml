@@ -4,15 +4,14 @@
   <include file="quadrotor.xml"/>
   <statistic center="0 0 1" extent="2"/>
   <visual>
-    <!-- Software GL (OSMesa) is ~10x faster without shadows and multisampling. -->
-    <quality shadowsize="0" offsamples="0"/>
+    <!-- Software GL (OSMesa) is ~10x faster without shadows and multisampling; an untextured
+         floor drawn as one quad halves the frame time again (the renderer draws a line grid). -->
+    <quality shadowsize="0" offsamples="0" numquads="1"/>
     <global offwidth="1280" offheight="720"/>
     <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
   </visual>
   <asset>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.32 0.36 0.4" rgb2="0.26 0.3 0.34"
-             width="512" height="512" mark="edge" markrgb="0.45 0.5 0.55"/>
-    <material name="floor" texture="grid" texrepeat="1 1" texuniform="true"/>
+    <material name="floor" rgba="0.3 0.34 0.38 1"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.9 0.93 0.97" width="256" height="256"/>
   </asset>
   <worldbody>

@@ -1,0 +1,44 @@
+"""Render cost against simulation cost, side by side in one run (SPEC §12, issue 6).
+
+Flies RACE1 (drag only) with ``tightly-coupled`` on the MuJoCo plant, then renders the run at
+640x480, 30 fps (OSMesa unless MUJOCO_GL says otherwise), and prints: simulation seconds per
+second of flight, render milliseconds per frame, and the ratio render time / simulation time.
+
+Run: MUJOCO_GL=osmesa .venv/bin/python bench/bench_render.py
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+from controllers.registry import make_controller  # noqa: E402
+from testbed.render import VideoSpec, render_quadrotor_run  # noqa: E402
+from testbed.runner import run_scenario  # noqa: E402
+from testbed.scenarios import get_scenario  # noqa: E402
+
+
+def main() -> None:
+    scenario = get_scenario("race1")
+    t0 = time.perf_counter()
+    result = run_scenario(scenario, make_controller("tightly-coupled", scenario))
+    sim = time.perf_counter() - t0
+    spec = VideoSpec(width=640, height=480, fps=30)
+    with tempfile.TemporaryDirectory() as tmp:
+        t1 = time.perf_counter()
+        render_quadrotor_run(result, scenario, Path(tmp) / "race1.mp4", spec)
+        render = time.perf_counter() - t1
+    frames = int(round(result.duration * spec.fps))
+    print(f"MUJOCO_GL={os.environ['MUJOCO_GL']}, RACE1 {result.duration:.2f} s of flight, tightly-coupled")
+    print(f"simulation: {sim:6.2f} s  = {sim / result.duration:6.3f} s per second of flight "
+          f"(real-time factor {result.duration / sim:.2f})")
+    print(f"render:     {render:6.2f} s  = {1e3 * render / frames:6.1f} ms per frame ({frames} frames at 640x480)")
+    print(f"render / simulation = {render / sim:.2f}  (a 20 s run at 30 fps: render {20 * spec.fps * render / frames:.1f} s "
+          f"vs simulation {20 * sim / result.duration:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()
