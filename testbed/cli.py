@@ -15,6 +15,8 @@ EXAMPLES = {
     "run": "testbed run hover_offset --controller pd --plant mujoco",
     "fidelity": "testbed fidelity quadrotor --out renders/fidelity_quadrotor",
     "render": "testbed render hover_slung_load --controller pd --out renders/pd.mp4",
+    "reproduce": "testbed reproduce table6",
+    "sweep": "testbed sweep race1 race2 --controllers tightly-coupled loosely-coupled --seeds 0 1 --out results/my_sweep",
     "demo": "testbed demo",
 }
 
@@ -102,6 +104,32 @@ def _cmd_render(args) -> int:
     return 0 if result.finished else 3
 
 
+def _cmd_reproduce(args) -> int:
+    from testbed.reproduce import reproduce
+    t0 = time.perf_counter()
+    path = reproduce(args.table, results_dir=args.results, out_dir=args.out, workers=args.workers,
+                     backend=args.backend, address=args.address, report_only=args.report_only)
+    print(path.read_text())
+    print(f"wrote {path} in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from testbed.scenarios import get_scenario
+    from testbed.sweep import item, run_sweep
+    from controllers.registry import make_controller
+    for name in args.scenarios:
+        scenario = get_scenario(name)         # unknown names fail here, before any simulation
+        for c in args.controllers:
+            make_controller(c, scenario)
+    items = [item(s, c, seed=seed, plant=args.plant) for s in args.scenarios for c in args.controllers
+             for seed in args.seeds]
+    store = run_sweep(items, args.out, name=args.name or args.out.name, workers=args.workers,
+                      backend=args.backend, address=args.address, resume=args.resume)
+    print(f"{len(store.done())} of {len(items)} runs in {store.folder}; summary: {store.folder / 'summary.csv'}")
+    return 0
+
+
 def _cmd_demo(args) -> int:
     from testbed.demo import run_demo
     return run_demo(Path(args.out))
@@ -147,6 +175,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-overlay", action="store_true")
     p.set_defaults(func=_cmd_render)
+    p = add("reproduce", "run (or resume) the sweep behind a thesis table and write it beside the thesis' figures")
+    p.add_argument("table", help="table2, table3, table5, table6, table7 or table8")
+    p.add_argument("--results", type=Path, default=Path("results"), help="sweep result stores")
+    p.add_argument("--out", type=Path, default=Path("renders/tables"))
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--backend", choices=("process", "ray"), default="process")
+    p.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+    p.add_argument("--report-only", action="store_true", help="rebuild the table from the store, run nothing")
+    p.set_defaults(func=_cmd_reproduce)
+    p = add("sweep", "run scenarios x controllers x seeds on a process pool or Ray, resumable")
+    p.add_argument("scenarios", nargs="+")
+    p.add_argument("--controllers", nargs="+", required=True)
+    p.add_argument("--seeds", nargs="+", type=int, default=[0])
+    p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco")
+    p.add_argument("--out", type=Path, required=True, help="the sweep's result folder")
+    p.add_argument("--name", default=None)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--backend", choices=("process", "ray"), default="process")
+    p.add_argument("--address", default=None)
+    p.add_argument("--resume", action="store_true", help="continue a sweep already in --out")
+    p.set_defaults(func=_cmd_sweep)
     p = add("demo", "the main job: set-up check, a flight comparison, videos and a figure")
     p.add_argument("--out", type=Path, default=Path("renders/demo"))
     p.set_defaults(func=_cmd_demo)
