@@ -17,6 +17,7 @@ EXAMPLES = {
     "render": "testbed render hover_slung_load --controller pd --out renders/pd.mp4",
     "reproduce": "testbed reproduce table6",
     "sweep": "testbed sweep race1 race2 --controllers tightly-coupled loosely-coupled --seeds 0 1 --out results/my_sweep",
+    "stress": "testbed stress slung-load --quick",
     "demo": "testbed demo",
 }
 
@@ -130,6 +131,18 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_stress(args) -> int:
+    from testbed.stress import StressGrid, run_stress
+    grid = StressGrid.quick() if args.quick else StressGrid()
+    t0 = time.perf_counter()
+    results = args.results or Path("results") / ("stress_slung_load_quick" if args.quick else "stress_slung_load")
+    path = run_stress(args.out, results, grid=grid, workers=args.workers, backend=args.backend,
+                      address=args.address, report_only=args.report_only)
+    print(path.read_text())
+    print(f"wrote {path} in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
 def _cmd_demo(args) -> int:
     from testbed.demo import run_demo
     return run_demo(Path(args.out))
@@ -196,6 +209,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None)
     p.add_argument("--resume", action="store_true", help="continue a sweep already in --out")
     p.set_defaults(func=_cmd_sweep)
+    p = add("stress", "slung-load stress grid (mass, cable, stiffness, damping, hook, track, controller)")
+    p.add_argument("study", choices=("slung-load",))
+    p.add_argument("--quick", action="store_true", help="a small grid on RACE1 (minutes)")
+    p.add_argument("--out", type=Path, default=Path("renders/stress"))
+    p.add_argument("--results", type=Path, default=None)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--backend", choices=("process", "ray"), default="process")
+    p.add_argument("--address", default=None)
+    p.add_argument("--report-only", action="store_true")
+    p.set_defaults(func=_cmd_stress)
     p = add("demo", "the main job: set-up check, a flight comparison, videos and a figure")
     p.add_argument("--out", type=Path, default=Path("renders/demo"))
     p.set_defaults(func=_cmd_demo)

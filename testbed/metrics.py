@@ -38,6 +38,12 @@ def quadrotor_metrics(series: dict[str, np.ndarray], reference, *, rate_limit: f
         cmd = series["command"]
         saturated = np.any((cmd <= lo + 1e-6 * hi) | (cmd >= hi * (1 - 1e-6)), axis=1)
         out["rotor_saturation_time"] = float(saturated.sum() * dt)
+    if "cable_tension" in series:
+        tension = series["cable_tension"]
+        slack = series["cable_slack"] > 0.5
+        out["peak_tension"] = float(np.nanmax(tension))
+        out["slack_to_taut_snaps"] = float(np.sum(slack[:-1] & ~slack[1:]))
+        out["slack_time"] = float(slack.sum() * dt)
     if "ctrl_solve_time" in series:
         st = series["ctrl_solve_time"]
         st = st[np.isfinite(st)]
