@@ -137,6 +137,25 @@ def _overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
     return np.asarray(img)
 
 
+def _stream_video(out: Path, spec: VideoSpec, renderer, t_log: np.ndarray, draw, *, progress: bool) -> None:
+    """Draw a frame at each video time (``draw(t, k)``, k the logged sample nearest t) and
+    stream it to the encoder; closes the writer and the renderer whatever happens."""
+    dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+    times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
+    writer = _open_writer(out, spec.fps)
+    bar = _bar(len(times), "render", progress)
+    try:
+        for t in times:
+            writer.append_data(draw(float(t), min(int(round(t / dt_log)), len(t_log) - 1)))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        writer.close()
+        if bar is not None:
+            bar.close()
+        renderer.close()
+
+
 def frame_times(duration: float, fps: int) -> np.ndarray:
     """Video frame times [s]: ``round(duration * fps)`` frames at 1/fps."""
     return np.arange(int(round(duration * fps))) / fps
@@ -165,40 +184,31 @@ def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = Vi
         camera = mujoco.MjvCamera()
         _setup_quad_camera(camera, spec.camera, ref_path, states)
         grid = _floor_grid(np.vstack([ref_path, states[:, 0:3]]))
-        writer = _open_writer(out, spec.fps)
+        stride = max(1, int(round(0.05 / dt_log)))  # a trail point every 50 ms
         heading = None
-        times = frame_times(dur, spec.fps)
-        bar = _bar(len(times), "render", progress)
-        try:
-            for t in times:
-                k = min(int(round(t / dt_log)), len(t_log) - 1)
-                x = states[k]
-                puppet.set_state(x, time=float(t))
-                if spec.camera == "chase":
-                    heading = _chase(camera, x, heading)
-                renderer.update_scene(puppet.data, camera)
-                for a, b in grid:
-                    _add_polyline(renderer.scene, np.array([a, b]), (0.55, 0.6, 0.66, 1.0), 1.0)
-                _add_polyline(renderer.scene, ref_path, (0.1, 0.8, 0.2, 0.8), 2.0)
-                stride = max(1, int(round(0.05 / dt_log)))  # a trail point every 50 ms
-                k0 = max(0, k - int(spec.trail_seconds / dt_log))
-                trail = np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]])
-                if len(trail) > 1:
-                    _add_polyline(renderer.scene, trail, (0.15, 0.45, 1.0, 1.0), 3.0)
-                frame = renderer.render()
-                if spec.overlay:
-                    err = np.linalg.norm(x[0:3] - reference.sample(float(t)).position)
-                    frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
-                                             f"speed {np.linalg.norm(x[3:6]):5.2f} m/s",
-                                             f"position error {err:6.3f} m"])
-                writer.append_data(frame)
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            writer.close()
-            if bar is not None:
-                bar.close()
-            renderer.close()
+
+        def draw(t: float, k: int) -> np.ndarray:
+            nonlocal heading
+            x = states[k]
+            puppet.set_state(x, time=t)
+            if spec.camera == "chase":
+                heading = _chase(camera, x, heading)
+            renderer.update_scene(puppet.data, camera)
+            for a, b in grid:
+                _add_polyline(renderer.scene, np.array([a, b]), (0.55, 0.6, 0.66, 1.0), 1.0)
+            _add_polyline(renderer.scene, ref_path, (0.1, 0.8, 0.2, 0.8), 2.0)
+            k0 = max(0, k - int(spec.trail_seconds / dt_log))
+            _add_polyline(renderer.scene, np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]]),
+                          (0.15, 0.45, 1.0, 1.0), 3.0)
+            frame = renderer.render()
+            if spec.overlay:
+                err = np.linalg.norm(x[0:3] - reference.sample(t).position)
+                frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
+                                         f"speed {np.linalg.norm(x[3:6]):5.2f} m/s",
+                                         f"position error {err:6.3f} m"])
+            return frame
+
+        _stream_video(out, spec, renderer, t_log, draw, progress=progress)
     finally:
         puppet.close()
     return out
@@ -273,30 +283,21 @@ def render_wing_run(result, out: str | Path, spec: VideoSpec = VideoSpec(camera=
     try:
         renderer = make_renderer(puppet.model, width=spec.width, height=spec.height)
         t_log, states = result.series["time"], result.series["state"]
-        dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
-        writer = _open_writer(out, spec.fps)
-        times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
-        bar = _bar(len(times), "render", progress)
         limit = puppet.params.flap_limit
-        try:
-            for t in times:
-                x = states[min(int(round(t / dt_log)), len(states) - 1)].copy()
-                x[4] = np.clip(x[4], -limit, limit)
-                puppet.reset(x)
-                renderer.update_scene(puppet.data, camera=spec.camera)
-                frame = renderer.render()
-                if spec.overlay:
-                    frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
-                                             f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
-                                             f"flap {np.degrees(x[4]):+6.2f} deg"])
-                writer.append_data(frame)
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            writer.close()
-            if bar is not None:
-                bar.close()
-            renderer.close()
+
+        def draw(t: float, k: int) -> np.ndarray:
+            x = states[k].copy()
+            x[4] = np.clip(x[4], -limit, limit)
+            puppet.reset(x)
+            renderer.update_scene(puppet.data, camera=spec.camera)
+            frame = renderer.render()
+            if spec.overlay:
+                frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
+                                         f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
+                                         f"flap {np.degrees(x[4]):+6.2f} deg"])
+            return frame
+
+        _stream_video(out, spec, renderer, t_log, draw, progress=progress)
     finally:
         puppet.close()
     return out
