@@ -84,21 +84,26 @@ def _cmd_fidelity(args) -> int:
 
 def _cmd_render(args) -> int:
     from controllers.registry import make_controller
-    from testbed.render import QUAD_CAMERAS, VideoSpec, check_output_path, render_quadrotor_run
+    from testbed.render import (QUAD_CAMERAS, WING_CAMERAS, VideoSpec, check_output_path, render_quadrotor_run,
+                                render_wing_run)
     from testbed.runner import run_scenario
     from testbed.scenarios import get_scenario
 
     # Every check before any simulation time is spent.
-    spec = VideoSpec(width=args.width, height=args.height, fps=args.fps, camera=args.camera,
-                     overlay=not args.no_overlay)
-    spec.check(QUAD_CAMERAS)
-    out = check_output_path(args.out)
     scenario = get_scenario(args.scenario)
+    wing = hasattr(scenario, "freestream")
+    spec = VideoSpec(width=args.width, height=args.height, fps=args.fps,
+                     camera=args.camera or ("side" if wing else "chase"), overlay=not args.no_overlay)
+    spec.check(WING_CAMERAS if wing else QUAD_CAMERAS)
+    out = check_output_path(args.out)
     controller = make_controller(args.controller, scenario)
     t0 = time.perf_counter()
     result = run_scenario(scenario, controller, plant=args.plant, seed=args.seed, progress=True)
     t_sim = time.perf_counter() - t0
-    render_quadrotor_run(result, scenario, out, spec, progress=True)
+    if wing:
+        render_wing_run(result, out, spec, params=scenario.params, progress=True)
+    else:
+        render_quadrotor_run(result, scenario, out, spec, progress=True)
     t_render = time.perf_counter() - t0 - t_sim
     print(f"status: {result.status.value}; simulated {result.duration:.2f} s in {t_sim:.1f} s, "
           f"rendered in {t_render:.1f} s -> {out}")
@@ -181,7 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", required=True)
     p.add_argument("--out", type=Path, required=True, help="an .mp4 path in an existing folder")
     p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco")
-    p.add_argument("--camera", default="chase", help="chase (default) or overview")
+    p.add_argument("--camera", default=None, help="quadrotor: chase (default) or overview; wing: side "
+                   "(default) or three_quarter")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--fps", type=int, default=30)
