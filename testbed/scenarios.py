@@ -69,16 +69,31 @@ class QuadrotorScenario:
         return quadrotor_metrics(series, reference, rate_limit=p.body_rate_max,
                                  rotor_speed_bounds=(p.rotor_speed_min, p.rotor_speed_max))
 
+    def initial_state(self, reference) -> np.ndarray:
+        """On the reference at t = 0 (SPEC §9: "starting on the reference"): its position (plus
+        ``initial_offset``), velocity, attitude, body rate and rotor speeds; a payload hangs at
+        rest relative to the vehicle, the cable stretched by its weight."""
+        start = reference.sample(0.0)
+        x0 = hover_state(self.params, self.model.features(),
+                         position=tuple(np.asarray(start.position) + self.initial_offset))
+        x0[3:6] = start.velocity
+        if hasattr(start, "quaternion"):
+            x0[6:10] = start.quaternion
+            x0[10:13] = start.body_rate
+            x0[13:17] = np.sqrt(np.clip(start.thrust, self.params.thrust_min, self.params.thrust_max)
+                                / self.params.thrust_coeff)
+        else:
+            x0[6:10] = [np.cos(start.yaw / 2), 0.0, 0.0, np.sin(start.yaw / 2)]
+        if self.model.slung_load:
+            x0[20:23] = start.velocity
+        return x0
+
     def build(self, plant: str = "mujoco", *, seed: int = 0):
         """(plant, sensor suite, reference, initial state) ready for :func:`testbed.loop.simulate`."""
         if plant not in PLANTS:
             raise TestbedError(f"unknown plant '{plant}'; use one of {PLANTS}")
         reference = self.reference()
-        start = reference.sample(0.0)
-        x0 = hover_state(self.params, self.model.features(),
-                         position=tuple(np.asarray(start.position) + self.initial_offset))
-        if abs(start.yaw) > 0:
-            x0[6:10] = [np.cos(start.yaw / 2), 0.0, 0.0, np.sin(start.yaw / 2)]
+        x0 = self.initial_state(reference)
         if plant == "mujoco":
             p = MujocoQuadrotor(self.params, self.model, disturbance=self.disturbance)
         else:

@@ -2,8 +2,9 @@
 robustness cases, registered in :mod:`testbed.scenarios` on import.
 
 * ``wing_lco_12``, ``wing_lco_27``: from the thesis' initial state ``[-0.02 m, 10 deg, 0, 0, 0]``
-  at U = 12 m/s (open loop: limit-cycle oscillation) and 27 m/s (open loop: divergent flutter),
-  no disturbance; tags ``wing``, ``lco``.
+  at U = 12 m/s (open loop: limit-cycle oscillation) and 27 m/s (open loop: past flutter, the
+  origin is unstable and the motion settles on a larger limit cycle), no disturbance; tags
+  ``wing``, ``lco``.
 * ``wing_{gust,lift,moment}_{12,27}``: the same start with one SPEC §3 disturbance
   ``A cos(4πt + 0.3π)``: on U (A = 0.5 m/s), on the lift channel d(1) (5 N) or on the moment
   channel d(2) (0.5 N m); tags ``wing``, ``table3``, the channel and ``U12``/``U27``. The
@@ -123,6 +124,7 @@ def wing_metrics(series: dict, *, settle_window: float = SETTLE_WINDOW) -> dict[
     if "ctrl_alloc_relaxed" in series:
         relaxed = series["ctrl_alloc_relaxed"]
         out["alloc_relaxed_fraction"] = float(np.nanmean(relaxed))
+        out["alloc_input_active_fraction"] = float(np.nanmean(series["ctrl_alloc_input_active"]))
         for i, name in enumerate(("lift", "moment")):
             d = np.abs(series[f"ctrl_d_hat_{name}"])
             r = np.abs(series[f"ctrl_residue_{name}"])
@@ -148,7 +150,7 @@ def wing_metrics(series: dict, *, settle_window: float = SETTLE_WINDOW) -> dict[
 
 def _register_all() -> None:
     for U in (12, 27):
-        behaviour = "limit-cycle oscillation" if U == 12 else "divergent flutter"
+        behaviour = "limit-cycle oscillation" if U == 12 else "flutter into a larger limit cycle"
         register(WingScenario(f"wing_lco_{U}", f"wing section at {U} m/s from [-0.02 m, 10 deg, 0, 0, 0] "
                               f"(open loop: {behaviour}); bring it to rest", float(U), tags=("wing", "lco", f"U{U}")))
         for channel, short in (("U", "gust"), ("lift", "lift"), ("moment", "moment")):
