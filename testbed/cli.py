@@ -18,6 +18,8 @@ EXAMPLES = {
     "reproduce": "testbed reproduce table6",
     "sweep": "testbed sweep race1 race2 --controllers tightly-coupled loosely-coupled --seeds 0 1 --out results/my_sweep",
     "stress": "testbed stress slung-load --quick",
+    "stability": "testbed stability wing",
+    "wing-figures": "testbed wing-figures --out renders/wing",
     "demo": "testbed demo",
 }
 
@@ -73,10 +75,10 @@ def _cmd_fidelity(args) -> int:
     t0 = time.perf_counter()
     if args.plant == "quadrotor":
         from testbed.fidelity import run_quadrotor_fidelity
-        report = run_quadrotor_fidelity(out, duration=args.duration)
+        report = run_quadrotor_fidelity(out, **({} if args.duration is None else {"duration": args.duration}))
     else:
         from testbed.fidelity_wing import run_wing_fidelity
-        report = run_wing_fidelity(out)
+        report = run_wing_fidelity(out, **({} if args.duration is None else {"duration": args.duration}))
     print(report.read_text())
     print(f"wrote {report} in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -148,6 +150,20 @@ def _cmd_stress(args) -> int:
     return 0
 
 
+def _cmd_stability(args) -> int:
+    from testbed.wing_study import run_stability
+    path = run_stability(args.system, _check_writable_dir(args.out))
+    print(path.read_text())
+    return 0
+
+
+def _cmd_wing_figures(args) -> int:
+    from testbed.wing_study import run_wing_figures
+    path = run_wing_figures(_check_writable_dir(args.out))
+    print(f"figures written under {path}")
+    return 0
+
+
 def _cmd_demo(args) -> int:
     from testbed.demo import run_demo
     return run_demo(Path(args.out))
@@ -179,7 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("fidelity", "open-loop physics-fidelity report: MuJoCo plant vs its analytic model")
     p.add_argument("plant", choices=("quadrotor", "wing"))
     p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--duration", type=float, default=2.0, help="seconds per sequence (quadrotor)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="seconds per open-loop run (default: 2 for the quadrotor, 10 for the wing)")
     p.set_defaults(func=_cmd_fidelity)
     p = add("render", "run a scenario and write a headless (OSMesa) video of it")
     p.add_argument("scenario")
@@ -225,6 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None)
     p.add_argument("--report-only", action="store_true")
     p.set_defaults(func=_cmd_stress)
+    p = add("stability", "estimate gamma_k from closed-loop states and print alpha_N, N = 2..20 (SPEC §7)")
+    p.add_argument("system", choices=("wing", "quadrotor"))
+    p.add_argument("--out", type=Path, default=Path("renders/wing"))
+    p.set_defaults(func=_cmd_stability)
+    p = add("wing-figures", "the wing figures like the thesis' Figs. 3-7 (phase portraits, histories, flap, residues)")
+    p.add_argument("--out", type=Path, default=Path("renders/wing"))
+    p.set_defaults(func=_cmd_wing_figures)
     p = add("demo", "the main job: set-up check, a flight comparison, videos and a figure")
     p.add_argument("--out", type=Path, default=Path("renders/demo"))
     p.set_defaults(func=_cmd_demo)
