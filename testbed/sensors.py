@@ -15,6 +15,7 @@ a whole multiple of the physics step is refused with the numbers that would fit.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -159,6 +160,13 @@ class SensorSuite:
         self._filter = (None if config.filter_cutoff_hz is None else
                         ButterworthFilter(cutoff_hz=config.filter_cutoff_hz, sample_rate_hz=config.rate_hz,
                                           order=config.filter_order, dim=start))
+        # Which channels sample at each phase of the common cycle: O(1) per physics step.
+        cycle = self.period
+        for ch in self._channels.values():
+            cycle = math.lcm(cycle, ch.period)
+        self._cycle = cycle
+        self._sampling_at = [tuple((name, ch) for name, ch in self._channels.items()
+                                   if (phase + ch.delay) % ch.period == 0) for phase in range(cycle)]
 
     @property
     def channel_names(self) -> tuple[str, ...]:
@@ -175,13 +183,11 @@ class SensorSuite:
 
     def needs_reading(self, step: int) -> bool:
         """True if some channel samples the plant at physics step ``step``."""
-        return any((step + ch.delay) % ch.period == 0 for ch in self._channels.values())
+        return bool(self._sampling_at[step % self._cycle])
 
     def capture(self, step: int, ideal: Mapping[str, np.ndarray]) -> None:
         """Store the ideal readings taken at ``step`` for the channels that sample now."""
-        for name, ch in self._channels.items():
-            if (step + ch.delay) % ch.period:
-                continue
+        for name, ch in self._sampling_at[step % self._cycle]:
             try:
                 value = np.array(ideal[name], dtype=float).reshape(ch.spec.dim)
             except KeyError:
@@ -198,6 +204,11 @@ class SensorSuite:
         """The measurement at physics step ``step`` (raw: sample-and-hold; filtered)."""
         raw: dict[str, np.ndarray] = {}
         for name, ch in self._channels.items():
+            fresh = ch.pending.pop(step, None) if len(ch.pending) == 1 else None  # the common case
+            if fresh is not None:
+                ch.held = fresh
+                raw[name] = fresh
+                continue
             ready = [k for k in ch.pending if k <= step]
             if ready:
                 ch.held = ch.pending[max(ready)]

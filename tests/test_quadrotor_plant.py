@@ -248,3 +248,25 @@ def test_analytic_full_dynamics_hover_is_an_equilibrium():
         x = hover_state(P, features)
         xdot = np.asarray(full_dynamics(P, features)(x, x[13:17], np.zeros(3), np.zeros(3))[0]).ravel()
         np.testing.assert_allclose(xdot, 0.0, atol=1e-9)
+
+
+def test_cable_with_hook_offset_matches_the_analytic_point_mass_cable(make_plant):
+    """The cable force is written out (T u on the vehicle, r x R^T T u, -T u on the payload);
+    against the twin's independent formulation they must agree to integrator accuracy, also
+    with an off-centre hook where the cable exerts a torque."""
+    from testbed.plants.quadrotor_params import SlungLoadParams
+    params = P.with_(slung_load=SlungLoadParams(hook_offset=(0.03, -0.02, -0.05)))
+    config = QuadrotorModelConfig(rotor_bodies=False, slung_load=True)
+    mj = MujocoQuadrotor(params, config)
+    try:
+        twin = AnalyticQuadrotor(params, QuadFeatures(rotor_gyro=False, slung_load=True))
+        x0 = mj.hover_state(position=(0.0, 0.0, 20.0))
+        x0[17:20] += [0.3, 0.0, 0.2]           # swing in from the side: slack, then a snap
+        commands = _chirp_commands(500, mj.dt, x0[13:17])
+        mj.reset(x0)
+        twin.reset(x0)
+        xs_mj, xs_twin = _open_loop(mj, commands), _open_loop(twin, commands)
+        assert np.abs(xs_mj[:, 10:13]).max() > 0.1        # the offset hook really rotates the vehicle
+        np.testing.assert_allclose(xs_mj, xs_twin, rtol=0, atol=1e-5)
+    finally:
+        mj.close()

@@ -89,6 +89,11 @@ class MujocoQuadrotor:
         self._floor = config.crash_height
         load = p.slung_load
         self._cable = (load.cable_length, load.stiffness, load.damping)
+        self._hook_offset = tuple(float(v) for v in load.hook_offset)
+        if config.slung_load:
+            self._hook_site, self._payload_site = m.site("hook").id, m.site("payload").id
+            if self._load_dofs.tolist() != list(range(self._load_dofs[0], self._load_dofs[0] + 3)):
+                raise AssertionError("the payload's slide joints must be three consecutive dofs")
         self.cable_tension = 0.0
         self._warnings_seen = 0
         self._command = np.zeros(4)
@@ -128,15 +133,30 @@ class MujocoQuadrotor:
             fx, fy, fz = fx + f_ext[0], fy + f_ext[1], fz + f_ext[2]
             tx, ty, tz = tx + tau_ext[0], ty + tau_ext[1], tz + tau_ext[2]
         frc = d.qfrc_passive
-        frc[0:6] += (fx, fy, fz, tx, ty, tz)
         if self._load_dofs is not None:
+            # The cable, written out: tension T along the unit vector u from hook to payload pulls
+            # the vehicle (force T u, torque r_hook x R^T T u in the body frame) and the payload
+            # (-T u). This is exactly -T J_tendon^T, without building the Jacobian.
             rest, k, c = self._cable
-            stretch = d.ten_length[0] - rest
+            length = d.ten_length[0]
+            stretch = length - rest
             tension = max(0.0, k * stretch + c * d.ten_velocity[0]) if stretch > 0.0 else 0.0
             self.cable_tension = tension
             if tension > 0.0:
-                adr, nnz = m.ten_J_rowadr[0], m.ten_J_rownnz[0]
-                frc[m.ten_J_colind[adr:adr + nnz]] -= tension * d.ten_J[adr:adr + nnz]
+                hx, hy, hz = d.site_xpos[self._hook_site].tolist()
+                px, py, pz = d.site_xpos[self._payload_site].tolist()
+                s_ = tension / length
+                cx, cy, cz = s_ * (px - hx), s_ * (py - hy), s_ * (pz - hz)
+                fx, fy, fz = fx + cx, fy + cy, fz + cz
+                rx, ry, rz = self._hook_offset
+                if rx or ry or rz:
+                    bx = r00 * cx + r10 * cy + r20 * cz   # R^T (T u)
+                    by = r01 * cx + r11 * cy + r21 * cz
+                    bz = r02 * cx + r12 * cy + r22 * cz
+                    tx, ty, tz = tx + ry * bz - rz * by, ty + rz * bx - rx * bz, tz + rx * by - ry * bx
+                lo = self._load_dofs[0]
+                frc[lo:lo + 3] -= (cx, cy, cz)
+        frc[0:6] += (fx, fy, fz, tx, ty, tz)
 
     # --- Plant interface --------------------------------------------------------------------
     @property
