@@ -18,8 +18,9 @@ from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
 from testbed.sensors import steps_of_duration, steps_per_period
 
 
-class QuadrotorEnv(dm_env.Environment):
-    """A registered quadrotor scenario as a dm_env. Action: rotor-speed command [rad/s] (4,)."""
+class ScenarioEnv(dm_env.Environment):
+    """A registered scenario as a dm_env; subclasses give the action spec, the extra
+    observations and the reward."""
 
     def __init__(self, scenario, *, plant: str = "mujoco", control_period: float = 0.004, seed: int = 0) -> None:
         self.scenario = scenario
@@ -35,14 +36,19 @@ class QuadrotorEnv(dm_env.Environment):
 
     # --- specs ------------------------------------------------------------------------------
     def action_spec(self) -> specs.BoundedArray:
-        p = self.scenario.params
-        return specs.BoundedArray((4,), np.float64, p.rotor_speed_min, p.rotor_speed_max, name="rotor_speed_cmd")
+        raise NotImplementedError
+
+    def _extra_observations(self, t: float) -> dict[str, np.ndarray]:
+        return {}
+
+    def _reward(self, t: float) -> float:
+        raise NotImplementedError
 
     def observation_spec(self) -> dict[str, specs.Array]:
-        dims = {c.name: c.dim for c in self.scenario.sensors.channels}
+        dims = {c.name: c.dim for c in self._sensors.config.channels}
         obs = {name: specs.Array((dim,), np.float64, name=name) for name, dim in dims.items()}
-        obs["reference_position"] = specs.Array((3,), np.float64, name="reference_position")
-        obs["reference_velocity"] = specs.Array((3,), np.float64, name="reference_velocity")
+        for name, value in self._extra_observations(0.0).items():
+            obs[name] = specs.Array(np.shape(value), np.float64, name=name)
         return obs
 
     def reward_spec(self) -> specs.Array:
@@ -61,9 +67,7 @@ class QuadrotorEnv(dm_env.Environment):
 
     def _observation(self) -> dict[str, np.ndarray]:
         obs = {name: np.array(v, dtype=np.float64) for name, v in self._measurement.filtered.items()}
-        ref = self.reference.sample(self._step * self._plant.dt)
-        obs["reference_position"] = np.asarray(ref.position, dtype=np.float64)
-        obs["reference_velocity"] = np.asarray(ref.velocity, dtype=np.float64)
+        obs.update(self._extra_observations(self._step * self._plant.dt))
         return obs
 
     def reset(self) -> dm_env.TimeStep:
@@ -81,7 +85,7 @@ class QuadrotorEnv(dm_env.Environment):
         action = np.asarray(action, dtype=np.float64)
         spec = self.action_spec()
         if action.shape != spec.shape or not np.all(np.isfinite(action)):
-            raise TestbedError(f"action must be {spec.shape} finite rotor speeds [rad/s], got {action!r}")
+            raise TestbedError(f"action must be finite with shape {spec.shape} ({spec.name}), got {action!r}")
         command = Command(np.clip(action, spec.minimum, spec.maximum))
         try:
             for _ in range(self._sub_steps):
@@ -92,7 +96,7 @@ class QuadrotorEnv(dm_env.Environment):
             self.exit_status = end.status
             self._reset_next = True
             return dm_env.termination(-100.0, self._observation())
-        reward = -float(np.linalg.norm(self._plant.state[0:3] - self.reference.sample(self._step * self._plant.dt).position))
+        reward = self._reward(self._step * self._plant.dt)
         if self._step >= self._n_steps:
             self.exit_status = ExitStatus.FINISHED
             self._reset_next = True
@@ -105,3 +109,41 @@ class QuadrotorEnv(dm_env.Environment):
     @property
     def info(self) -> dict[str, Any]:
         return {"exit_status": self.exit_status, "time": self._step * self._plant.dt}
+
+
+class QuadrotorEnv(ScenarioEnv):
+    """A quadrotor scenario. Action: rotor-speed command [rad/s] (4,); reward: minus the
+    position error [m]; observations add the reference position and velocity."""
+
+    def action_spec(self) -> specs.BoundedArray:
+        p = self.scenario.params
+        return specs.BoundedArray((4,), np.float64, p.rotor_speed_min, p.rotor_speed_max, name="rotor_speed_cmd")
+
+    def _extra_observations(self, t: float) -> dict[str, np.ndarray]:
+        ref = self.reference.sample(t)
+        return {"reference_position": np.asarray(ref.position, dtype=np.float64),
+                "reference_velocity": np.asarray(ref.velocity, dtype=np.float64)}
+
+    def _reward(self, t: float) -> float:
+        return -float(np.linalg.norm(self._plant.state[0:3] - self.reference.sample(t).position))
+
+
+class WingEnv(ScenarioEnv):
+    """A wing-section scenario (suppress the LCO). Action: flap command β_c [rad] (1,), within
+    ±10 deg; reward: minus the NMPC's stage cost |x|² (Q_x = I) of [h, α, ḣ, α̇, β]."""
+
+    def __init__(self, scenario, *, plant: str = "mujoco", control_period: float = 0.01, seed: int = 0) -> None:
+        super().__init__(scenario, plant=plant, control_period=control_period, seed=seed)
+
+    def action_spec(self) -> specs.BoundedArray:
+        limit = self._plant.params.flap_limit
+        return specs.BoundedArray((1,), np.float64, -limit, limit, name="flap_cmd")
+
+    def _reward(self, t: float) -> float:
+        x = self._plant.state
+        return -float(x @ x)
+
+
+def make_env(scenario, **kwargs) -> ScenarioEnv:
+    """The environment for a registered scenario (quadrotor or wing)."""
+    return (WingEnv if hasattr(scenario, "freestream") else QuadrotorEnv)(scenario, **kwargs)

@@ -56,3 +56,37 @@ def test_a_crash_terminates_with_zero_discount():
         assert env.exit_status is ExitStatus.CRASHED and ts.discount == 0.0
     finally:
         env.close()
+
+
+def test_wing_env_steps_and_a_zero_flap_keeps_the_lco():
+    from testbed.envs import WingEnv, make_env
+    env = make_env(get_scenario("wing_lco_12").with_(duration=1.0))
+    try:
+        assert isinstance(env, WingEnv)
+        spec = env.action_spec()
+        assert spec.shape == (1,) and spec.maximum == pytest.approx(np.deg2rad(10.0))
+        ts = env.reset()
+        for name, s in env.observation_spec().items():
+            s.validate(ts.observation[name])
+        rewards = []
+        while not ts.last():
+            ts = env.step(np.zeros(1))
+            rewards.append(ts.reward)
+        assert len(rewards) == 100                           # 1 s at 100 Hz
+        assert env.exit_status is ExitStatus.FINISHED
+        assert all(r <= 0 for r in rewards) and min(rewards) < -1e-3   # the section keeps moving
+    finally:
+        env.close()
+
+
+class WingEnvConformance(test_utils.EnvironmentTestMixin):
+    def make_object_under_test(self):
+        from testbed.envs import WingEnv
+        return WingEnv(get_scenario("wing_lco_12").with_(duration=0.2), plant="analytic")
+
+
+def test_wing_dm_env_conformance():
+    import unittest
+    suite = unittest.defaultTestLoader.loadTestsFromTestCase(type("W", (WingEnvConformance, unittest.TestCase), {}))
+    outcome = unittest.TextTestRunner(verbosity=0).run(suite)
+    assert outcome.wasSuccessful(), outcome.failures + outcome.errors
