@@ -19,6 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench._timing import print_solve_times  # noqa: E402
 from controllers.nmpc import IpoptNMPC, NMPCConfig, QuadrotorNMPC  # noqa: E402
 from controllers.nmpc.problem import rk4_step  # noqa: E402
 from testbed.plants.quadrotor_params import GRAVITY, QuadrotorParams  # noqa: E402
@@ -101,16 +102,10 @@ def run(name: str, params: QuadrotorParams, steps: int) -> None:
         du.append(np.abs(a.u0 - b.u0).max())
         x = np.asarray(plant(x, a.u0)).ravel()
         err.append(np.linalg.norm(x[:3] - ref_fn(t + PERIOD)[0][:3]))
-    stats = {k: 1e3 * np.percentile(v, [50, 99, 100]) for k, v in times.items()}
     print(f"\n{name}: {steps} warm-started closed-loop solves, position error at the end "
           f"{err[-1] * 100:.2f} cm, max |u0_rti - u0_ipopt| {max(du):.3f} N "
           f"(median {np.median(du):.1e} N)")
-    print(f"  {'solver':8s} {'median ms':>10s} {'p99 ms':>9s} {'max ms':>9s} {'failures':>9s}")
-    for key in ("rti", "ipopt"):
-        med, p99, mx = stats[key]
-        print(f"  {key:8s} {med:10.3f} {p99:9.3f} {mx:9.3f} {fails[key]:9d}")
-    print(f"  ratio ipopt/rti: median {stats['ipopt'][0] / stats['rti'][0]:.1f}x, "
-          f"p99 {stats['ipopt'][1] / stats['rti'][1]:.1f}x")
+    print_solve_times(times, fails)
 
 
 def main() -> None:

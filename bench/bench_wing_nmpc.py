@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench._timing import print_solve_times  # noqa: E402
 from controllers.wing import WingIpoptNMPC, WingNMPC, WingNMPCConfig  # noqa: E402
 from testbed.core import Command  # noqa: E402
 from testbed.plants.wing import INITIAL_STATE, AnalyticWingPlant  # noqa: E402
@@ -45,18 +46,12 @@ def run(U: float, solves: int) -> None:
         du.append(abs(float(a.u0[0] - b.u0[0])))
         for _ in range(per_solve):
             plant.step(Command(a.u0))
-    stats = {k: 1e3 * np.percentile(v, [50, 99, 100]) for k, v in times.items()}
     x = plant.state
     print(f"\nU = {U:g} m/s: {solves} warm-started closed-loop solves ({solves * config.period:.1f} s), final "
           f"|h| {abs(x[0]) * 1e3:.2g} mm, |α| {math.degrees(abs(x[1])):.2g} deg; max |u0_rti - u0_ipopt| "
           f"{math.degrees(max(du)):.3f} deg (median {math.degrees(np.median(du)):.1e} deg, p95 "
           f"{math.degrees(np.percentile(du, 95)):.2f} deg: they differ in the first, saturated solves)")
-    print(f"  {'solver':8s} {'median ms':>10s} {'p99 ms':>9s} {'max ms':>9s} {'failures':>9s}")
-    for key in ("rti", "ipopt"):
-        med, p99, mx = stats[key]
-        print(f"  {key:8s} {med:10.3f} {p99:9.3f} {mx:9.3f} {fails[key]:9d}")
-    print(f"  ratio ipopt/rti: median {stats['ipopt'][0] / stats['rti'][0]:.1f}x, "
-          f"p99 {stats['ipopt'][1] / stats['rti'][1]:.1f}x")
+    print_solve_times(times, fails)
 
 
 def main() -> None:

@@ -49,20 +49,6 @@ class Constant:
 
 
 @dataclass(frozen=True)
-class Sinusoid:
-    """``A cos(ω t + φ)`` along ``direction`` (the wing's disturbance shape, SPEC §3)."""
-
-    amplitude: float
-    angular_frequency: float   # rad/s
-    phase: float = 0.0         # rad
-    direction: tuple[float, ...] = (1.0,)
-
-    def __call__(self, t: float) -> np.ndarray:
-        return (self.amplitude * np.cos(self.angular_frequency * t + self.phase)
-                * np.asarray(self.direction, dtype=float))
-
-
-@dataclass(frozen=True)
 class Wrench:
     """Force (inertial frame) and torque (body frame) as functions of time."""
 

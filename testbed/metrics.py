@@ -44,14 +44,29 @@ def quadrotor_metrics(series: dict[str, np.ndarray], reference, *, rate_limit: f
         out["peak_tension"] = float(np.nanmax(tension))
         out["slack_to_taut_snaps"] = float(np.sum(slack[:-1] & ~slack[1:]))
         out["slack_time"] = float(slack.sum() * dt)
-    if "ctrl_solve_time" in series:
-        st = series["ctrl_solve_time"]
+    out.update(solver_metrics(series, "ctrl_solve_time", success_key="ctrl_success"))
+    return out
+
+
+def solver_metrics(series: dict[str, np.ndarray], solve_time_key: str, *,
+                   success_key: str | None = None) -> dict[str, float]:
+    """The controller's solve-time statistics [s] and failure count, where it reports them.
+
+    ``solve_time_median``, ``solve_time_p99``: of the finite entries of
+    ``series[solve_time_key]`` (the controller's per-update solve time); ``solver_failures``:
+    the largest ``series["ctrl_solver_failures"]`` (the controller's running count) or, where
+    there is none and ``success_key`` is given, the number of zero entries of
+    ``series[success_key]``. Keys whose data is absent are left out.
+    """
+    out: dict[str, float] = {}
+    st = series.get(solve_time_key)
+    if st is not None:
         st = st[np.isfinite(st)]
         if st.size:
             out["solve_time_median"] = float(np.median(st))
             out["solve_time_p99"] = float(np.percentile(st, 99))
     if "ctrl_solver_failures" in series:
         out["solver_failures"] = float(np.nanmax(series["ctrl_solver_failures"]))
-    elif "ctrl_success" in series:
-        out["solver_failures"] = float(np.sum(series["ctrl_success"] == 0.0))
+    elif success_key is not None and success_key in series:
+        out["solver_failures"] = float(np.sum(series[success_key] == 0.0))
     return out

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from testbed.core import TestbedError
+from testbed.metrics import solver_metrics
 from testbed.plants.wing import (INITIAL_STATE, PHYSICS_DT, AnalyticWingPlant, MujocoWingPlant, WingFeatures,
                                  wing_sensor_config)
 from testbed.plants.wing_params import Sinusoid, WingConditions, WingParams, wing_params
@@ -113,14 +114,7 @@ def wing_metrics(series: dict, *, settle_window: float = SETTLE_WINDOW) -> dict[
     out["max_abs_flap_deg"] = math.degrees(float(np.max(np.abs(x[:, 4]))))
     if "clamp_count" in series:
         out["clamp_count"] = float(series["clamp_count"][-1])
-    st = series.get("ctrl_nmpc_solve_time")
-    if st is not None:
-        st = st[np.isfinite(st)]
-        if st.size:
-            out["solve_time_median"] = float(np.median(st))
-            out["solve_time_p99"] = float(np.percentile(st, 99))
-    if "ctrl_solver_failures" in series:
-        out["solver_failures"] = float(np.nanmax(series["ctrl_solver_failures"]))
+    out.update(solver_metrics(series, "ctrl_nmpc_solve_time"))
     if "ctrl_alloc_relaxed" in series:
         relaxed = series["ctrl_alloc_relaxed"]
         out["alloc_relaxed_fraction"] = float(np.nanmean(relaxed))

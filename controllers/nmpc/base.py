@@ -7,6 +7,10 @@ A solver failure (exception, non-finite result, status not OK) never raises eith
 has ``success=False``, the status ``"fallback_shifted"`` (the previous plan, shifted by one
 stage, when there is one) or ``"fallback_hover"`` (``m g / 4`` per rotor, clipped into the
 stage-0 bounds), and ``detail`` says what went wrong.
+
+:class:`WarmStartSolver` is the part that does not depend on the OCP (config, warm-start plan,
+``reset``, the guarded solver call, rate-limited failure logging); the wing NMPC
+(:mod:`controllers.wing.nmpc`) builds on it too.
 """
 from __future__ import annotations
 
@@ -59,18 +63,25 @@ def shift_plan(layout: Layout, w: np.ndarray) -> np.ndarray:
     return layout.pack(np.vstack([x[1:], x[-1:]]), np.vstack([u[1:], u[-1:]]), np.r_[s[1:], s[-1:]])
 
 
-class NMPCSolverBase(ABC):
-    """``solve(x0, x_ref, u_ref, *, rate_bound, u_bounds) -> NMPCSolution`` and ``reset()``."""
+class WarmStartSolver(ABC):
+    """What every NMPC solver here shares, whatever its OCP: ``params``, ``config`` (with
+    ``steps``), ``layout``, the warm-start plan ``_w``, :meth:`reset`, the guarded call of the
+    subclass's ``_solve`` (:meth:`_attempt`) and the rate-limited logging of failures and of
+    the recovery after them (:meth:`_count_failure`, :meth:`_count_success`).
 
-    def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
+    Subclasses set ``log_name`` (the solver's name in log messages), ``log_every`` (warn on the
+    first and on every ``log_every``-th consecutive failure: about once a second at the
+    controller's rate) and ``log`` (the logger of their module).
+    """
+
+    log_name = "NMPC"
+    log_every = 100
+    log = logger
+
+    def __init__(self, params, config, layout) -> None:
         self.params = params
         self.config = config
-        self.layout = Layout.build(config.steps)
-        n = config.steps
-        lo, hi = config.thrust_bounds(params)
-        self._u_lo = np.full((n, NU), lo)
-        self._u_hi = np.full((n, NU), hi)
-        self._rate = np.full(n, config.default_rate_bound(params))
+        self.layout = layout
         self._w: np.ndarray | None = None  # last accepted solution (or shifted fallback plan)
         self._failures = 0  # consecutive unsuccessful solves (for rate-limited logging)
 
@@ -82,6 +93,47 @@ class NMPCSolverBase(ABC):
         """Forget the warm start: the next solve starts cold."""
         self._w = None
         self._reset_solver()
+
+    def _reset_solver(self) -> None:
+        """Drop solver-specific warm-start data (multipliers)."""
+
+    def _attempt(self, guess: np.ndarray, *args) -> tuple[np.ndarray, int, bool, str]:
+        """``self._solve(guess, *args)``; an exception is a failed solve (w = guess), never raised."""
+        try:
+            return self._solve(guess, *args)
+        except Exception as err:  # noqa: BLE001 -- a solver failure must never raise
+            return guess, 0, False, f"solver raised {err!r}"
+
+    def _count_success(self) -> None:
+        """A solve succeeded: log the recovery if failures came before it."""
+        if self._failures:
+            self.log.info(f"{self.log_name} solved again after %d unsuccessful solves", self._failures)
+            self._failures = 0
+
+    def _count_failure(self, reason: str, status: str, detail: str, taken: str) -> str:
+        """Count an unsuccessful solve and log it (rate-limited); -> the status to report:
+        ``"invalid_state"`` where that is the ``reason``, else the fallback's ``status``."""
+        if reason == "invalid_state":
+            status = "invalid_state"
+        self._failures += 1
+        if self._failures == 1 or self._failures % self.log_every == 0:
+            self.log.warning(f"{self.log_name} %s (%d in a row): %s; using the %s", status,
+                             self._failures, detail, taken)
+        return status
+
+
+class NMPCSolverBase(WarmStartSolver):
+    """``solve(x0, x_ref, u_ref, *, rate_bound, u_bounds) -> NMPCSolution`` and ``reset()``."""
+
+    log_name, log_every, log = "NMPC", 100, logger  # at 100 Hz: once a second at most
+
+    def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
+        super().__init__(params, config, Layout.build(config.steps))
+        n = config.steps
+        lo, hi = config.thrust_bounds(params)
+        self._u_lo = np.full((n, NU), lo)
+        self._u_hi = np.full((n, NU), hi)
+        self._rate = np.full(n, config.default_rate_bound(params))
 
     def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, *,
               rate_bound: np.ndarray | float | None = None,
@@ -98,17 +150,12 @@ class NMPCSolverBase(ABC):
         if guess is None:
             guess = self.layout.pack(np.tile(x0, (self.steps + 1, 1)), np.clip(u_ref, u_lo, u_hi),
                                      np.zeros(self.steps))
-        try:
-            w, iterations, ok, detail = self._solve(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
-        except Exception as err:  # noqa: BLE001 -- a solver failure must never raise
-            w, iterations, ok, detail = guess, 0, False, f"solver raised {err!r}"
+        w, iterations, ok, detail = self._attempt(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
         if not ok or not np.all(np.isfinite(w)):
             return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start,
                                   detail or "non-finite solution")
         self._w = w
-        if self._failures:
-            logger.info("NMPC solved again after %d unsuccessful solves", self._failures)
-            self._failures = 0
+        self._count_success()
         x_plan, u_plan, slack = self.layout.unpack(w)
         return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, "ok", iterations,
                             time.perf_counter() - start, True, float(max(slack.max(), 0.0)), detail)
@@ -119,9 +166,6 @@ class NMPCSolverBase(ABC):
                u_lo: np.ndarray, u_hi: np.ndarray, rate: np.ndarray
                ) -> tuple[np.ndarray, int, bool, str]:
         """From the initial guess w (nw) -> (w, iterations, converged, detail). May raise."""
-
-    def _reset_solver(self) -> None:
-        """Drop solver-specific warm-start data (multipliers)."""
 
     # --- helpers ---------------------------------------------------------------------------
     def _shifted(self) -> np.ndarray:
@@ -141,12 +185,7 @@ class NMPCSolverBase(ABC):
             x_plan = np.tile(x0, (n + 1, 1))
             u_plan = np.tile(hover, (n, 1))
             status, taken, max_slack = "fallback_hover", "hover thrust", 0.0
-        if reason == "invalid_state":
-            status = "invalid_state"
-        self._failures += 1
-        if self._failures == 1 or self._failures % 100 == 0:  # at 100 Hz: once a second at most
-            logger.warning("NMPC %s (%d in a row): %s; using the %s", status, self._failures,
-                           detail, taken)
+        status = self._count_failure(reason, status, detail, taken)
         return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, status, 0,
                             time.perf_counter() - start, False, max_slack, f"{detail}; {taken}")
 

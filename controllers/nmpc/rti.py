@@ -27,10 +27,15 @@ numbers move by ~1.5x with the machine's load):
   arrays costs ~1 µs. With casadi 3.8.2 the buffer of the bare HPIPM conic returns zeros after
   its first call, and HPIPM inside an MX Function segfaults unless all its outputs are used, so
   the whole SQP iteration is one MX Function that uses them all (they feed the KKT check).
+
+The OCP-independent pieces -- :func:`triplet_permutation`, :func:`build_step_function`,
+:func:`bind_buffer` and :func:`run_sqp` -- also make the wing NMPC's fast solver
+(:class:`controllers.wing.nmpc.WingNMPC`).
 """
 from __future__ import annotations
 
 import logging
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -54,8 +59,14 @@ SQP_TOL = 5e-8  # max |Δw| that ends an SQP loop (HPIPM solves the QP to ~1e-8)
 KKT_TOL = 1e-5  # scaled QP KKT residuals above this count as a failed QP
 
 
-def _perm(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, np.ndarray]:
-    """Sparsity of the triplets and, per global nonzero, the index of its triplet."""
+def triplet_permutation(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray
+                        ) -> tuple[ca.Sparsity, np.ndarray]:
+    """Sparsity of the (row, col) triplets of an ``nrow`` x ``ncol`` matrix and, per nonzero of
+    that sparsity (casadi's column-major order), the index of its triplet.
+
+    The QP data functions compute a matrix's nonzeros stage by stage (stage-major triplets);
+    indexing that vector with the permutation gives the nonzeros in the sparsity's order.
+    """
     m = ca.DM.triplet(rows.tolist(), cols.tolist(), ca.DM(np.arange(1.0, rows.size + 1)), nrow, ncol)
     return m.sparsity(), np.asarray(m.nonzeros(), dtype=int) - 1
 
@@ -106,11 +117,11 @@ def build_qp_function(params: QuadrotorParams, config: NMPCConfig
     tr, tc = hess_t.sparsity().get_triplet()
     rows = np.concatenate([np.add(hr, k * NZ) for k in range(n)] + [np.add(tr, n * NZ)])
     cols = np.concatenate([np.add(hc, k * NZ) for k in range(n)] + [np.add(tc, n * NZ)])
-    h_sp, h_perm = _perm(nw, nw, rows, cols)
+    h_sp, h_perm = triplet_permutation(nw, nw, rows, cols)
     ar, ac = map(np.asarray, jac.sparsity().get_triplet())
     rows = np.concatenate([ar + k * (NX + NG) for k in range(n)])
     cols = np.concatenate([np.where(ac < NZ, ac + k * NZ, ac - NZ + (k + 1) * NZ) for k in range(n)])
-    a_sp, a_perm = _perm(ng, nw, rows, cols)
+    a_sp, a_perm = triplet_permutation(ng, nw, rows, cols)
 
     # ---- horizon, MX ---------------------------------------------------------------------
     w, x0 = ca.MX.sym("w", nw), ca.MX.sym("x0", NX)
@@ -164,6 +175,47 @@ def build_step_function(qp_data: ca.Function, qp: ca.Function, h_sp: ca.Sparsity
                        qp_data.name_in(), ["w_next", "kkt", "qp_cost"])
 
 
+def bind_buffer(step: ca.Function) -> tuple[list[np.ndarray], list[np.ndarray], object,
+                                             Callable[[], None]]:
+    """Preallocated arrays bound to a casadi ``FunctionBuffer`` of ``step``: no per-call
+    conversions of numpy arguments. -> (args, results, buffer, evaluate): write the inputs into
+    ``args`` in place, call ``evaluate()``, read ``results``; keep ``buffer`` alive with them.
+    (The buffer of the bare conic misbehaves with HPIPM; inside an MX Function it is exact.)
+    """
+    args = [np.zeros(step.nnz_in(i)) for i in range(step.n_in())]
+    results = [np.zeros(step.nnz_out(i)) for i in range(step.n_out())]
+    buf, evaluate = step.buffer()
+    for i, arr in enumerate(args):
+        buf.set_arg(i, memoryview(arr))
+    for i, arr in enumerate(results):
+        buf.set_res(i, memoryview(arr))
+    return args, results, buf, evaluate
+
+
+def run_sqp(evaluate: Callable[[], None], w_in: np.ndarray, w_next: np.ndarray, kkt: np.ndarray,
+            iterations: int, qp_solver: str) -> tuple[np.ndarray, int, bool, str]:
+    """Up to ``iterations`` SQP steps of a :func:`build_step_function` bound by
+    :func:`bind_buffer`: ``w_in`` (its first input, holding the initial guess), ``w_next`` and
+    ``kkt`` (its first two results). Stops early when max|Δw| < :data:`SQP_TOL`; a QP whose KKT
+    residuals exceed :data:`KKT_TOL` (or a non-finite step) ends it as a failure.
+    -> (w, iterations done, converged, detail), w a copy (the last accepted iterate on failure).
+    """
+    it = 0
+    for it in range(1, iterations + 1):
+        evaluate()
+        stat, prim, comp = kkt
+        if not (np.all(np.isfinite(w_next)) and stat < KKT_TOL and prim < KKT_TOL
+                and comp < KKT_TOL):
+            return w_in.copy(), it, False, (
+                f"{qp_solver} QP not solved at SQP iteration {it}: KKT residuals "
+                f"stationarity {stat:.2e}, infeasibility {prim:.2e}, complementarity {comp:.2e}")
+        step = np.max(np.abs(w_next - w_in))
+        w_in[:] = w_next
+        if step < SQP_TOL:
+            break
+    return w_in.copy(), it, True, ""
+
+
 class QuadrotorNMPC(NMPCSolverBase):
     """The fast NMPC (RTI + HPIPM). See :class:`controllers.nmpc.base.NMPCSolverBase` for the API."""
 
@@ -177,16 +229,9 @@ class QuadrotorNMPC(NMPCSolverBase):
         qp = ca.conic("nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
         self._step = build_step_function(compiled(qp_data, enabled=config.compile), qp, h_sp, a_sp)
         n = config.steps
-        # Preallocated arrays bound to a casadi FunctionBuffer: no per-call conversions. (The
-        # buffer of the bare conic misbehaves with HPIPM; inside an MX Function it is exact.)
-        self._args = [np.zeros(self._step.nnz_in(i)) for i in range(self._step.n_in())]
+        self._args, results, self._buf, self._eval = bind_buffer(self._step)
         self._w_in, self._x0_in, self._p_in, self._ulo_in, self._uhi_in, self._rate_in = self._args
-        self._w_next, self._kkt, self._qp_cost = (np.zeros(self._step.nnz_out(i)) for i in range(3))
-        self._buf, self._eval = self._step.buffer()
-        for i, arr in enumerate(self._args):
-            self._buf.set_arg(i, memoryview(arr))
-        for i, arr in enumerate((self._w_next, self._kkt, self._qp_cost)):
-            self._buf.set_res(i, memoryview(arr))
+        self._w_next, self._kkt, self._qp_cost = results
         assert self._p_in.size == NX * (n + 1) + NU * n
         logger.debug("RTI NMPC: %d variables, %d constraints, QP %s, H %d nnz, A %d nnz",
                      self.layout.nw, self.layout.ng, config.qp_solver, h_sp.nnz(), a_sp.nnz())
@@ -194,22 +239,10 @@ class QuadrotorNMPC(NMPCSolverBase):
     def _solve(self, guess: np.ndarray, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
                u_lo: np.ndarray, u_hi: np.ndarray, rate: np.ndarray
                ) -> tuple[np.ndarray, int, bool, str]:
-        n_iter = self.config.sqp_iterations
         self._w_in[:] = guess
         self._x0_in[:] = x0
         self._p_in[: x_ref.size] = x_ref.ravel()
         self._p_in[x_ref.size:] = u_ref.ravel()
         self._ulo_in[:], self._uhi_in[:], self._rate_in[:] = u_lo.ravel(), u_hi.ravel(), rate
-        for it in range(1, n_iter + 1):
-            self._eval()
-            stat, prim, comp = self._kkt
-            if not (np.all(np.isfinite(self._w_next)) and stat < KKT_TOL and prim < KKT_TOL
-                    and comp < KKT_TOL):
-                return self._w_in.copy(), it, False, (
-                    f"{self.config.qp_solver} QP not solved at SQP iteration {it}: KKT residuals "
-                    f"stationarity {stat:.2e}, infeasibility {prim:.2e}, complementarity {comp:.2e}")
-            step = np.max(np.abs(self._w_next - self._w_in))
-            self._w_in[:] = self._w_next
-            if step < SQP_TOL:
-                break
-        return self._w_in.copy(), it, True, ""
+        return run_sqp(self._eval, self._w_in, self._w_next, self._kkt, self.config.sqp_iterations,
+                       self.config.qp_solver)

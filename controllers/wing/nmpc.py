@@ -5,11 +5,18 @@ type, :class:`controllers.nmpc.base.NMPCSolution`, with ``u0`` of shape (1,), pl
 and (N, 1), ``max_rate_slack`` = 0: the wing has no state bounds). ``input_bound`` is ū in
 ``|u_k| <= ū`` [rad], a scalar or one per stage (N,): the robust controller's tightened set.
 
-Shared with :mod:`controllers.nmpc`: the result type and the warm-start shift of the
-multipliers (:mod:`controllers.nmpc.base`), the disk-cached compiled linearisation
-(:mod:`controllers.nmpc.codegen`) and the whole SQP iteration with its solver-independent KKT
-check (:func:`controllers.nmpc.rti.build_step_function`, which is generic over the QP data
-function). The fallbacks follow the quadrotor NMPC's and never raise: a non-finite ``x0``
+Shared with :mod:`controllers.nmpc`:
+
+* the result type, the warm-start plan, ``reset``, the guarded solver call and the rate-limited
+  failure logging (:class:`controllers.nmpc.base.WarmStartSolver`);
+* the disk-cached compiled linearisation (:mod:`controllers.nmpc.codegen`);
+* the QP sparsity permutations and the whole SQP iteration with its solver-independent KKT
+  check, its buffers and its loop (:func:`controllers.nmpc.rti.triplet_permutation`,
+  :func:`~controllers.nmpc.rti.build_step_function`, :func:`~controllers.nmpc.rti.bind_buffer`,
+  :func:`~controllers.nmpc.rti.run_sqp`; generic over the QP data function);
+* the Ipopt solver with its multiplier warm start (:class:`controllers.nmpc.ipopt.WarmStartedIpopt`).
+
+The fallbacks follow the quadrotor NMPC's and never raise: a non-finite ``x0``
 gives ``status="invalid_state"``; a failed solve gives ``"fallback_shifted"`` (previous plan
 shifted, clipped to the current bound) or ``"fallback_neutral"`` (β_c = 0) with
 ``success=False`` and the reason in ``detail``.
@@ -18,14 +25,15 @@ from __future__ import annotations
 
 import logging
 import time
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 
 import casadi as ca
 import numpy as np
 
-from controllers.nmpc.base import NMPCSolution, shift_stages
+from controllers.nmpc.base import NMPCSolution, WarmStartSolver
 from controllers.nmpc.codegen import compiled
-from controllers.nmpc.rti import KKT_TOL, QP_OPTIONS, SQP_TOL, _perm, build_step_function
+from controllers.nmpc.ipopt import WarmStartedIpopt
+from controllers.nmpc.rti import QP_OPTIONS, bind_buffer, build_step_function, run_sqp, triplet_permutation
 from controllers.wing.problem import (NU, NX, NZ, Layout, WingNMPCConfig, bounds, build_ocp, check_speed,
                                      rk4_step, rollout_function)
 from testbed.core import TestbedError
@@ -34,25 +42,14 @@ from testbed.plants.wing_params import WingParams
 logger = logging.getLogger(__name__)
 
 
-class WingNMPCSolverBase(ABC):
+class WingNMPCSolverBase(WarmStartSolver):
     """Input checks, warm start, fallbacks; subclasses implement :meth:`_solve`."""
 
+    log_name, log_every, log = "wing NMPC", 33, logger  # at 33 Hz: about once a second
+
     def __init__(self, params: WingParams, config: WingNMPCConfig = WingNMPCConfig()) -> None:
-        self.params = params
-        self.config = config
-        self.layout = Layout.build(config.steps)
-        self._w: np.ndarray | None = None
-        self._failures = 0
+        super().__init__(params, config, Layout.build(config.steps))
         self._rollout = compiled(rollout_function(params, config), enabled=config.compile)
-
-    @property
-    def steps(self) -> int:
-        return self.config.steps
-
-    def reset(self) -> None:
-        """Forget the warm start: the next solve starts cold."""
-        self._w = None
-        self._reset_solver()
 
     def solve(self, x0: np.ndarray, *, U: float, input_bound: float | np.ndarray | None = None
               ) -> NMPCSolution:
@@ -75,16 +72,11 @@ class WingNMPCSolverBase(ABC):
         if not np.all(np.isfinite(x_guess)):
             x_guess = np.tile(x0, (self.steps + 1, 1))
         guess = self.layout.pack(x_guess, u_guess[:, None])
-        try:
-            w, iterations, ok, detail = self._solve(guess, x0, U, bound)
-        except Exception as err:  # noqa: BLE001 -- a solver failure must never raise
-            w, iterations, ok, detail = guess, 0, False, f"solver raised {err!r}"
+        w, iterations, ok, detail = self._attempt(guess, x0, U, bound)
         if not ok or not np.all(np.isfinite(w)):
             return self._fallback("solver_failure", shifted, bound, x0, start, detail or "non-finite solution")
         self._w = w
-        if self._failures:
-            logger.info("wing NMPC solved again after %d unsuccessful solves", self._failures)
-            self._failures = 0
+        self._count_success()
         x_plan, u_plan = self.layout.unpack(w)
         u0 = np.clip(u_plan[0], -bound[0], bound[0])  # solver tolerance only
         return NMPCSolution(u0, x_plan, u_plan, "ok", iterations, time.perf_counter() - start,
@@ -94,9 +86,6 @@ class WingNMPCSolverBase(ABC):
     def _solve(self, guess: np.ndarray, x0: np.ndarray, U: float, bound: np.ndarray
                ) -> tuple[np.ndarray, int, bool, str]:
         """From the initial guess w -> (w, iterations, converged, detail). May raise."""
-
-    def _reset_solver(self) -> None:
-        """Drop solver-specific warm-start data."""
 
     def _input_bound(self, input_bound) -> np.ndarray:
         if input_bound is None:
@@ -118,12 +107,7 @@ class WingNMPCSolverBase(ABC):
         else:
             x_plan, u_plan = np.tile(x0, (self.steps + 1, 1)), np.zeros((self.steps, NU))
             status, taken = "fallback_neutral", "neutral flap (β_c = 0)"
-        if reason == "invalid_state":
-            status = "invalid_state"
-        self._failures += 1
-        if self._failures == 1 or self._failures % 33 == 0:  # at 33 Hz: about once a second
-            logger.warning("wing NMPC %s (%d in a row): %s; using the %s", status, self._failures,
-                           detail, taken)
+        status = self._count_failure(reason, status, detail, taken)
         return NMPCSolution(u_plan[0].copy(), x_plan, u_plan, status, 0, time.perf_counter() - start,
                             False, 0.0, f"{detail}; {taken}")
 
@@ -149,11 +133,11 @@ def build_qp_function(params: WingParams, config: WingNMPCConfig
     nw, ng = n * NZ + NX, n * NX
     # constant diagonal Hessian (explicit zeros kept, so the sparsity never depends on values)
     h_diag = np.concatenate([np.tile(2 * np.r_[q, config.input_weight], n), 2 * q_n])
-    h_sp, h_perm = _perm(nw, nw, np.arange(nw), np.arange(nw))
+    h_sp, h_perm = triplet_permutation(nw, nw, np.arange(nw), np.arange(nw))
     ar, ac = map(np.asarray, jac.sparsity().get_triplet())
     rows = np.concatenate([ar + k * NX for k in range(n)])
     cols = np.concatenate([np.where(ac < NZ, ac + k * NZ, ac - NZ + (k + 1) * NZ) for k in range(n)])
-    a_sp, a_perm = _perm(ng, nw, rows, cols)
+    a_sp, a_perm = triplet_permutation(ng, nw, rows, cols)
 
     w, x0, Um, bound = ca.MX.sym("w", nw), ca.MX.sym("x0", NX), ca.MX.sym("U"), ca.MX.sym("bound", n)
     z_all = ca.reshape(w[: n * NZ], NZ, n)
@@ -190,35 +174,16 @@ class WingNMPC(WingNMPCSolverBase):
         qp_data, h_sp, a_sp = build_qp_function(params, config)
         opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
         qp = ca.conic("wing_nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
-        step = build_step_function(compiled(qp_data, enabled=config.compile), qp, h_sp, a_sp)
-        self._step = step
-        # preallocated arrays bound to a FunctionBuffer: no per-call conversions (see rti.py)
-        self._args = [np.zeros(step.nnz_in(i)) for i in range(step.n_in())]
+        self._step = build_step_function(compiled(qp_data, enabled=config.compile), qp, h_sp, a_sp)
+        self._args, results, self._buf, self._eval = bind_buffer(self._step)
         self._w_in, self._x0_in, self._U_in, self._bound_in = self._args
-        self._w_next, self._kkt, self._qp_cost = (np.zeros(step.nnz_out(i)) for i in range(3))
-        self._buf, self._eval = step.buffer()
-        for i, arr in enumerate(self._args):
-            self._buf.set_arg(i, memoryview(arr))
-        for i, arr in enumerate((self._w_next, self._kkt, self._qp_cost)):
-            self._buf.set_res(i, memoryview(arr))
+        self._w_next, self._kkt, self._qp_cost = results
 
     def _solve(self, guess: np.ndarray, x0: np.ndarray, U: float, bound: np.ndarray
                ) -> tuple[np.ndarray, int, bool, str]:
         self._w_in[:], self._x0_in[:], self._U_in[:], self._bound_in[:] = guess, x0, U, bound
-        it = 0
-        for it in range(1, self.config.sqp_iterations + 1):
-            self._eval()
-            stat, prim, comp = self._kkt
-            if not (np.all(np.isfinite(self._w_next)) and stat < KKT_TOL and prim < KKT_TOL
-                    and comp < KKT_TOL):
-                return self._w_in.copy(), it, False, (
-                    f"{self.config.qp_solver} QP not solved at SQP iteration {it}: KKT residuals "
-                    f"stationarity {stat:.2e}, infeasibility {prim:.2e}, complementarity {comp:.2e}")
-            step = np.max(np.abs(self._w_next - self._w_in))
-            self._w_in[:] = self._w_next
-            if step < SQP_TOL:
-                break
-        return self._w_in.copy(), it, True, ""
+        return run_sqp(self._eval, self._w_in, self._w_next, self._kkt, self.config.sqp_iterations,
+                       self.config.qp_solver)
 
 
 # --------------------------------------------------------------------------- reference solver
@@ -227,33 +192,15 @@ class WingIpoptNMPC(WingNMPCSolverBase):
 
     def __init__(self, params: WingParams, config: WingNMPCConfig = WingNMPCConfig()) -> None:
         super().__init__(params, config)
-        ocp = build_ocp(params, config)
-        nlp = {"x": ocp.w, "p": ocp.p, "f": ocp.cost, "g": ocp.constraints}
-        opts = {"expand": True, "print_time": False, "error_on_fail": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "tol": config.ipopt_tol,
-                          "max_iter": config.ipopt_max_iter, "warm_start_init_point": "yes",
-                          "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}}
-        self._solver = ca.nlpsol("wing_nmpc_ipopt", "ipopt", nlp, opts)
-        self._lam_x: np.ndarray | None = None
-        self._lam_g: np.ndarray | None = None
+        self._ipopt = WarmStartedIpopt(
+            "wing_nmpc_ipopt", build_ocp(params, config), tol=config.ipopt_tol,
+            max_iter=config.ipopt_max_iter, shift_lam_x=self.layout.shift, steps=self.steps,
+            g_block=NX)
 
     def _reset_solver(self) -> None:
-        self._lam_x = self._lam_g = None
+        self._ipopt.reset()
 
     def _solve(self, guess: np.ndarray, x0: np.ndarray, U: float, bound: np.ndarray
                ) -> tuple[np.ndarray, int, bool, str]:
         lbw, ubw, lbg, ubg = bounds(self.layout, x0, bound)
-        args = dict(x0=guess, p=[U], lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
-        if self._lam_x is not None and self._w is not None:
-            args["lam_x0"] = self.layout.shift(self._lam_x)
-            args["lam_g0"] = shift_stages(self._lam_g, self.steps, NX)
-        sol = self._solver(**args)
-        stats = self._solver.stats()
-        ok = bool(stats.get("success", False))
-        if ok:
-            self._lam_x = np.asarray(sol["lam_x"]).ravel()
-            self._lam_g = np.asarray(sol["lam_g"]).ravel()
-        else:
-            self._lam_x = self._lam_g = None
-        detail = "" if ok else f"Ipopt: {stats.get('return_status', 'unknown status')}"
-        return np.asarray(sol["x"]).ravel(), int(stats.get("iter_count", 0)), ok, detail
+        return self._ipopt.solve(guess, [U], lbw, ubw, lbg, ubg, warm=self._w is not None)

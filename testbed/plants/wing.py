@@ -272,6 +272,9 @@ class _CommandClamp:
         self.count = 0
         self.last_clamped = False
 
+    def reset(self) -> None:
+        self.count, self.last_clamped = 0, False
+
     def __call__(self, command: Command, *, time: float) -> float:
         values = np.asarray(command.values, dtype=float).reshape(-1)
         if values.shape != (1,):
@@ -299,7 +302,35 @@ def _check_state(x: np.ndarray, *, time: float, max_plunge: float, max_pitch: fl
                               f"{math.degrees(max_pitch):.0f} deg", time=time)
 
 
-class MujocoWingPlant:
+def _initial_state(state: np.ndarray | None) -> np.ndarray:
+    """``state`` for a plant's reset as [h, α, ḣ, α̇, β] (5,); None: the thesis' initial state."""
+    x = INITIAL_STATE if state is None else np.asarray(state, dtype=float).reshape(-1)
+    if x.shape != (5,):
+        raise TestbedError(f"wing state must be [h, α, ḣ, α̇, β], got shape {x.shape}")
+    return x
+
+
+class _FlapCommandMixin:
+    """What both wing plants report about the flap command, from their ``_clamp``
+    (:class:`_CommandClamp`) and ``info``."""
+
+    _clamp: _CommandClamp
+
+    @property
+    def clamp_count(self) -> int:
+        """Number of steps whose flap command was outside ±flap_limit (and clamped)."""
+        return self._clamp.count
+
+    @property
+    def last_command_clamped(self) -> bool:
+        return self._clamp.last_clamped
+
+    def log_extras(self) -> dict[str, float]:
+        """:attr:`info` as floats, for the loop's per-step log (flag and count as 0/1, n)."""
+        return {key: float(value) for key, value in self.info.items()}
+
+
+class MujocoWingPlant(_FlapCommandMixin):
     """The wing section in MuJoCo (Plant interface). Call :meth:`close` (or use ``with``)."""
 
     def __init__(self, *, params: WingParams | str = "default",
@@ -366,15 +397,6 @@ class MujocoWingPlant:
         return np.array([d.qpos[0], d.qpos[1], d.qvel[0], d.qvel[1], self._forces.beta(d)])
 
     @property
-    def clamp_count(self) -> int:
-        """Number of steps whose flap command was outside ±flap_limit (and clamped)."""
-        return self._clamp.count
-
-    @property
-    def last_command_clamped(self) -> bool:
-        return self._clamp.last_clamped
-
-    @property
     def info(self) -> dict[str, float | int | bool]:
         """Loop-recordable extras of the last step."""
         U, lift, moment, d1, d2 = self._forces.last
@@ -382,15 +404,9 @@ class MujocoWingPlant:
                 "U": U, "lift": lift, "moment": moment, "d_lift": d1, "d_moment": d2,
                 "servo_output": float(self.data.act[0])}
 
-    def log_extras(self) -> dict[str, float]:
-        """:attr:`info` as floats, for the loop's per-step log (flag and count as 0/1, n)."""
-        return {key: float(value) for key, value in self.info.items()}
-
     def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> None:
         """Set [h, α, ḣ, α̇, β] (default: the thesis' initial state); servo at rest at β."""
-        x = INITIAL_STATE if state is None else np.asarray(state, dtype=float).reshape(-1)
-        if x.shape != (5,):
-            raise TestbedError(f"wing state must be [h, α, ḣ, α̇, β], got shape {x.shape}")
+        x = _initial_state(state)
         if abs(x[4]) > self.params.flap_limit:
             raise TestbedError(f"initial flap angle {math.degrees(x[4]):.2f} deg is outside "
                                f"±{math.degrees(self.params.flap_limit):.1f} deg")
@@ -400,7 +416,7 @@ class MujocoWingPlant:
         d.qpos[:] = [x[0], x[1], x[4]]
         d.qvel[:] = [x[2], x[3], 0.0]
         d.act[0] = d.ctrl[0] = x[4]
-        self._clamp.count, self._clamp.last_clamped = 0, False
+        self._clamp.reset()
         self._warnings[:] = d.warning.number
         mujoco.mj_forward(self.model, d)
 
@@ -504,7 +520,7 @@ def _rk4_step(f: ca.Function, dt: float) -> ca.Function:
     return ca.Function("wing_rk4", [x, u, st], [x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
-class AnalyticWingPlant:
+class AnalyticWingPlant(_FlapCommandMixin):
     """(22)-(25) integrated with classic RK4 at dt (Plant interface); U(t), d(t) per stage."""
 
     def __init__(self, *, params: WingParams | str = "default",
@@ -529,36 +545,22 @@ class AnalyticWingPlant:
         return self._x.copy()
 
     @property
-    def clamp_count(self) -> int:
-        return self._clamp.count
-
-    @property
-    def last_command_clamped(self) -> bool:
-        return self._clamp.last_clamped
-
-    @property
     def info(self) -> dict[str, float | int | bool]:
         U, d1, d2 = self.conditions.at(self.time)
         lift, moment = wing_model.aero_loads(self.params, self._x[2], self._x[1], self._x[3], self._x[4], U)
         return {"command_clamped": self._clamp.last_clamped, "clamp_count": self._clamp.count,
                 "U": U, "lift": float(lift), "moment": float(moment), "d_lift": d1, "d_moment": d2}
 
-    def log_extras(self) -> dict[str, float]:
-        """:attr:`info` as floats, for the loop's per-step log (flag and count as 0/1, n)."""
-        return {key: float(value) for key, value in self.info.items()}
-
     def close(self) -> None:
         """Nothing to release (same interface as :class:`MujocoWingPlant`)."""
 
     def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> None:
-        x = INITIAL_STATE if state is None else np.asarray(state, dtype=float).reshape(-1)
-        if x.shape != (5,):
-            raise TestbedError(f"wing state must be [h, α, ḣ, α̇, β], got shape {x.shape}")
+        x = _initial_state(state)
         self.rng = np.random.default_rng(seed)
         self._x = x.astype(float).copy()
         self._k = 0
         self._beta_c = float(x[4])
-        self._clamp.count, self._clamp.last_clamped = 0, False
+        self._clamp.reset()
 
     def derivative(self, x: np.ndarray, t: float, beta_c: float) -> np.ndarray:
         """ẋ at (x, t) with β_c held, shape (5,)."""
