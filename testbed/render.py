@@ -69,17 +69,10 @@ def check_output_path(path: str | Path) -> Path:
     return path
 
 
-def _gl_backend() -> str:
-    backend = os.environ.setdefault("MUJOCO_GL", "osmesa")
-    if backend == "osmesa":
-        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    return backend
-
-
 def make_renderer(model, *, width: int, height: int):
     """A ``mujoco.Renderer``; a missing GL library is a clear error naming the package."""
-    backend = _gl_backend()
     import mujoco
+    backend = os.environ.get("MUJOCO_GL", "")  # chosen in testbed/__init__ before mujoco loads
     if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
         model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
     try:

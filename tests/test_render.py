@@ -115,3 +115,17 @@ def test_wing_video_shows_the_section_moving(tmp_path):
     assert np.abs(frames[0] - frames[3]).mean() > 0.5
     with pytest.raises(TestbedError, match="unknown camera 'chase'"):
         render_wing_run(result, tmp_path / "x.mp4", VideoSpec(camera="chase"))
+
+
+def test_render_from_a_fresh_shell_without_mujoco_gl(tmp_path):
+    """The CLI picks the headless backend itself (before mujoco is imported)."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    out = tmp_path / "w.mp4"
+    run = subprocess.run([sys.executable, "-m", "testbed", "render", "wing_lco_12", "--controller", "wing-nmpc",
+                          "--out", str(out), "--fps", "5", "--width", "160", "--height", "128"],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert sum(1 for _ in iter_frames(out)) == 8 * 5
