@@ -333,6 +333,8 @@ class _FlapCommandMixin:
 class MujocoWingPlant(_FlapCommandMixin):
     """The wing section in MuJoCo (Plant interface). Call :meth:`close` (or use ``with``)."""
 
+    name = "mujoco"
+
     def __init__(self, *, params: WingParams | str = "default",
                  conditions: WingConditions | float | Callable[[float], float] = 12.0,
                  features: WingFeatures = WingFeatures(), dt: float = PHYSICS_DT,
@@ -522,6 +524,8 @@ def _rk4_step(f: ca.Function, dt: float) -> ca.Function:
 
 class AnalyticWingPlant(_FlapCommandMixin):
     """(22)-(25) integrated with classic RK4 at dt (Plant interface); U(t), d(t) per stage."""
+
+    name = "analytic"
 
     def __init__(self, *, params: WingParams | str = "default",
                  conditions: WingConditions | float | Callable[[float], float] = 12.0,
