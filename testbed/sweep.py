@@ -163,6 +163,8 @@ class SweepStore:
             self.runs_dir.mkdir(parents=True, exist_ok=True)
             manifest.write_text(json.dumps(doc, indent=1, default=str))
         self.runs_dir.mkdir(parents=True, exist_ok=True)
+        for stale in self.runs_dir.glob("*.partial.npz"):  # a run killed while being written
+            stale.unlink()
 
     def done(self) -> set[str]:
         return {p.name[:-4] for p in self.runs_dir.glob("*.npz") if not p.name.endswith(".partial.npz")}

@@ -41,11 +41,16 @@ def test_killed_sweep_resumes_with_every_item_done_once(tmp_path):
     proc = multiprocessing.get_context("spawn").Process(target=_killed_sweep, args=(folder,))
     proc.start()
     deadline = time.time() + 120
-    while time.time() < deadline and len(list((folder / "runs").glob("*.npz")) if (folder / "runs").exists() else []) < 2:
+    def finished():
+        runs = folder / "runs"
+        return [p for p in runs.glob("*.npz") if not p.name.endswith(".partial.npz")] if runs.exists() else []
+
+    while time.time() < deadline and len(finished()) < 2:
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.join()
-    before = {p.name: p.stat().st_mtime_ns for p in (folder / "runs").glob("*.npz")}
+    before = {p.name: p.stat().st_mtime_ns for p in (folder / "runs").glob("*.npz")
+              if not p.name.endswith(".partial.npz")}      # the kill may land mid-write
     assert 0 < len(before) < len(ITEMS)
     ran = []
     run_sweep(ITEMS, folder, workers=1, progress=False, on_result=lambda i, s, r: ran.append(i))
