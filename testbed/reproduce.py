@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.core import TestbedError
-from testbed.sweep import SweepItem, item, read_summary, run_sweep
+from testbed.sweep import SweepItem, SweepStore, item, read_summary, run_sweep
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +166,9 @@ def reproduce(table: str, *, results_dir: Path = Path("results"), out_dir: Path 
         return wing_study.run_stability("wing" if table == "table2" else "quadrotor", out_dir)
     items = table_items(table)
     folder = results_dir / table
-    if not report_only:
+    if report_only:  # rebuild the summary from whatever results the store holds (even mid-sweep)
+        SweepStore(folder, table, items).write_summary()
+    else:
         run_sweep(items, folder, name=table, workers=workers, backend=backend, address=address, resume=True)
     rows = read_summary(folder)
     if table == "table8":
