@@ -90,7 +90,7 @@ def simulate(plant: Plant, sensors: SensorSuite, controller, reference: object, 
     n_state = plant.state.shape[0]
     times = np.zeros(n_steps + 1)
     states = np.zeros((n_steps + 1, n_state))
-    commands = np.full((n_steps + 1, 4 if n_state > 5 else 1), np.nan)
+    commands: np.ndarray | None = None  # sized by the first command (4 rotor speeds, 1 flap angle, ...)
     extras: dict[str, np.ndarray] = {}
     meas_log: dict[str, list[np.ndarray]] = {}
     meas_time: list[float] = []
@@ -134,7 +134,9 @@ def simulate(plant: Plant, sensors: SensorSuite, controller, reference: object, 
                 info_log.add(t, dict(command.info))
             times[k] = t
             states[k] = plant.state
-            commands[k, :len(command.values)] = command.values
+            if commands is None:
+                commands = np.full((n_steps + 1, np.size(command.values)), np.nan)
+            commands[k] = command.values
             for key, value in plant.log_extras().items():
                 extras.setdefault(key, np.full(n_steps + 1, np.nan))[k] = value
             last = k + 1
@@ -157,6 +159,8 @@ def simulate(plant: Plant, sensors: SensorSuite, controller, reference: object, 
     finally:
         if bar is not None:
             bar.close()
+    if commands is None:
+        commands = np.full((n_steps + 1, 0), np.nan)
     series = {"time": times[:last], "state": states[:last], "command": commands[:last]}
     series.update({key: values[:last] for key, values in extras.items()})
     series["meas_time"] = np.asarray(meas_time)
