@@ -104,9 +104,10 @@ def _table8_markdown(rows: list[dict], n_items: int) -> str:
     lines = ["# Table VIII: 76 ellipses under 1 - cos force and torque disturbances", "",
              f"{len(rows)} of {n_items} runs in the store. Position RMSE [m] and heading error [deg] as mean ± std "
              "over the ellipses; violation cases: runs with any |Ω_i| > 15 rad/s (or that did not finish). "
-             "Thesis figures in brackets.", "",
-             "| level | RMSE ours | RMSE SOTA | heading ours | heading SOTA | violations ours | violations SOTA | runs | not finished (ours/SOTA) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Thesis figures in brackets. The mean is dominated by the few runs that tumble (e.g. the "
+             "vertical ellipses our feasibility check refuses, docs/FINDINGS.md F3), hence the medians.", "",
+             "| level | RMSE ours | RMSE SOTA | RMSE median ours / SOTA | heading ours | heading SOTA | violations ours | violations SOTA | runs | not finished (ours/SOTA) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for level, thesis in TABLE8.items():
         cells = {}
         for c in (OURS, SOTA):
@@ -120,7 +121,8 @@ def _table8_markdown(rows: list[dict], n_items: int) -> str:
 
         def ms(a):
             return f"{a.mean():.2f}±{a.std():.3f}" if a.size else "-"
-        lines.append(f"| {level} | {ms(o[0])} ({thesis[0]}) | {ms(s[0])} ({thesis[1]}) | {ms(o[1])} ({thesis[2]}) | "
+        med = (f"{np.median(o[0]):.3f} / {np.median(s[0]):.3f}" if o[0].size and s[0].size else "-")
+        lines.append(f"| {level} | {ms(o[0])} ({thesis[0]}) | {ms(s[0])} ({thesis[1]}) | {med} | {ms(o[1])} ({thesis[2]}) | "
                      f"{ms(s[1])} ({thesis[3]}) | {o[2]} ({thesis[4]}) | {s[2]} ({thesis[5]}) | {o[4]}/{s[4]} | {o[3]}/{s[3]} |")
     return "\n".join(lines) + "\n"
 
