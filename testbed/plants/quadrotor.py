@@ -24,7 +24,8 @@ import numpy as np
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
 from testbed.disturbances import NO_WRENCH, Wrench
 from testbed.plants import mujoco_callbacks
-from testbed.plants.quadrotor_mjcf import QuadrotorModelConfig, build_model, hover_qpos_qvel
+from testbed.plants.quadrotor_mjcf import QuadrotorModelConfig, build_model
+from testbed.plants.quadrotor_model import hover_state
 from testbed.plants.quadrotor_params import QuadrotorParams
 
 log = logging.getLogger(__name__)
@@ -253,11 +254,8 @@ class MujocoQuadrotor:
                 "cable_slack": float(self.data.ten_length[0] <= self.params.slung_load.cable_length)}
 
     def hover_state(self, position=(0.0, 0.0, 2.0)) -> np.ndarray:
-        qpos, qvel, rotor = hover_qpos_qvel(self.params, self.config, position=position)
-        x = [qpos[0:3], qvel[0:3], qpos[3:7], qvel[3:6], rotor]
-        if self.config.slung_load:
-            x += [qpos[-3:], qvel[-3:]]
-        return np.concatenate(x)
+        """The hover equilibrium in the analytic layout (the one the keyframe is built from)."""
+        return hover_state(self.params, self.config.features(), position=position)
 
     def close(self) -> None:
         mujoco_callbacks.unregister(self.data)
