@@ -1,8 +1,9 @@
 """Render cost against simulation cost, side by side in one run (SPEC §12, issue 6).
 
 Flies RACE1 (drag only) with ``tightly-coupled`` on the MuJoCo plant, then renders the run at
-640x480, 30 fps (OSMesa unless MUJOCO_GL says otherwise), and prints: simulation seconds per
-second of flight, render milliseconds per frame, and the ratio render time / simulation time.
+640x480, 30 fps (OSMesa unless MUJOCO_GL says otherwise) in one process and split into segments
+over every core, and prints: simulation seconds per second of flight, render milliseconds per
+frame, and the ratio render time / simulation time for each.
 
 Run: MUJOCO_GL=osmesa .venv/bin/python bench/bench_render.py
 """
@@ -19,6 +20,7 @@ from controllers.registry import make_controller  # noqa: E402
 from testbed.render import VideoSpec, render_quadrotor_run  # noqa: E402
 from testbed.runner import run_scenario  # noqa: E402
 from testbed.scenarios import get_scenario  # noqa: E402
+from testbed.video import available_cores  # noqa: E402
 
 
 def main() -> None:
@@ -27,17 +29,20 @@ def main() -> None:
     result = run_scenario(scenario, make_controller("tightly-coupled", scenario))
     sim = time.perf_counter() - t0
     spec = VideoSpec(width=640, height=480, fps=30)
-    with tempfile.TemporaryDirectory() as tmp:
-        t1 = time.perf_counter()
-        render_quadrotor_run(result, scenario, Path(tmp) / "race1.mp4", spec)
-        render = time.perf_counter() - t1
     frames = int(round(result.duration * spec.fps))
-    print(f"MUJOCO_GL={os.environ['MUJOCO_GL']}, RACE1 {result.duration:.2f} s of flight, tightly-coupled")
+    print(f"MUJOCO_GL={os.environ['MUJOCO_GL']}, RACE1 {result.duration:.2f} s of flight, tightly-coupled, "
+          f"{available_cores()} cores")
     print(f"simulation: {sim:6.2f} s  = {sim / result.duration:6.3f} s per second of flight "
           f"(real-time factor {result.duration / sim:.2f})")
-    print(f"render:     {render:6.2f} s  = {1e3 * render / frames:6.1f} ms per frame ({frames} frames at 640x480)")
-    print(f"render / simulation = {render / sim:.2f}  (a 20 s run at 30 fps: render {20 * spec.fps * render / frames:.1f} s "
-          f"vs simulation {20 * sim / result.duration:.1f} s)")
+    for workers in sorted({1, available_cores()}):
+        with tempfile.TemporaryDirectory() as tmp:
+            t1 = time.perf_counter()
+            render_quadrotor_run(result, scenario, Path(tmp) / "race1.mp4", spec, workers=workers)
+            render = time.perf_counter() - t1
+        print(f"render, {workers} process(es): {render:6.2f} s = {1e3 * render / frames:5.1f} ms per frame "
+              f"({frames} frames at 640x480); render / simulation = {render / sim:.2f} "
+              f"(a 20 s run at 30 fps: render {20 * spec.fps * render / frames:.1f} s "
+              f"vs simulation {20 * sim / result.duration:.1f} s)")
 
 
 if __name__ == "__main__":

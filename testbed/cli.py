@@ -90,6 +90,7 @@ def _cmd_render(args) -> int:
                                 render_wing_run)
     from testbed.runner import run_scenario
     from testbed.scenarios import get_scenario
+    from testbed.video import check_workers
 
     # Every check before any simulation time is spent.
     scenario = get_scenario(args.scenario)
@@ -97,15 +98,16 @@ def _cmd_render(args) -> int:
     spec = VideoSpec(width=args.width, height=args.height, fps=args.fps,
                      camera=args.camera or ("side" if wing else "chase"), overlay=not args.no_overlay)
     spec.check(WING_CAMERAS if wing else QUAD_CAMERAS)
+    check_workers(args.workers)
     out = check_output_path(args.out)
     controller = make_controller(args.controller, scenario)
     t0 = time.perf_counter()
     result = run_scenario(scenario, controller, plant=args.plant, seed=args.seed, progress=True)
     t_sim = time.perf_counter() - t0
     if wing:
-        render_wing_run(result, out, spec, params=scenario.params, progress=True)
+        render_wing_run(result, out, spec, params=scenario.params, workers=args.workers, progress=True)
     else:
-        render_quadrotor_run(result, scenario, out, spec, progress=True)
+        render_quadrotor_run(result, scenario, out, spec, workers=args.workers, progress=True)
     t_render = time.perf_counter() - t0 - t_sim
     print(f"status: {result.status.value}; simulated {result.duration:.2f} s in {t_sim:.1f} s, "
           f"rendered in {t_render:.1f} s -> {out}")
@@ -210,6 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-overlay", action="store_true")
+    p.add_argument("--workers", type=int, default=None,
+                   help="render processes, each drawing a segment of the video (default: all cores)")
     p.set_defaults(func=_cmd_render)
     p = add("reproduce", "run (or resume) the sweep behind a thesis table and write it beside the thesis' figures")
     p.add_argument("table", help="table2, table3, table5, table6, table7 or table8")

@@ -11,7 +11,7 @@ position error.
 """
 from __future__ import annotations
 
-import logging
+import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +20,7 @@ from typing import Iterator
 import numpy as np
 
 from testbed.core import TestbedError
-
-log = logging.getLogger(__name__)
+from testbed.video import write_video
 
 QUAD_CAMERAS = ("chase", "overview")
 WING_CAMERAS = ("side", "three_quarter")
@@ -81,24 +80,20 @@ def make_renderer(model, *, width: int, height: int):
         raise TestbedError(f"no OpenGL for headless rendering (MUJOCO_GL={backend}: {exc}); {_GL_HINT}") from None
 
 
-def _open_writer(path: Path, fps: int):
-    import imageio.v2 as imageio
-    # x264 "ultrafast", one thread: on two cores the encoder otherwise competes with the software
-    # rasteriser for the CPU; the files stay small (these scenes are mostly flat colour).
-    return imageio.get_writer(str(path), fps=fps, codec="libx264", quality=7, macro_block_size=16,
-                              ffmpeg_log_level="error", ffmpeg_params=["-preset", "ultrafast", "-threads", "1"])
-
-
 # --- scene decorations ----------------------------------------------------------------------
 def _add_polyline(scene, points: np.ndarray, rgba, width: float) -> None:
-    """Line segments through ``points`` (n, 3) [m]; ``width`` in pixels. Lines cost ~100x less
-    than capsules in software GL; degenerate segments are skipped."""
-    import mujoco
+    """Line segments through ``points`` (n, 3) [m]; ``width`` in pixels."""
     points = np.asarray(points, dtype=float)
-    if len(points) < 2:
-        return
-    keep = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
-    starts, ends = points[:-1][keep], points[1:][keep]
+    if len(points) >= 2:
+        _add_segments(scene, points[:-1], points[1:], rgba, width)
+
+
+def _add_segments(scene, starts: np.ndarray, ends: np.ndarray, rgba, width: float) -> None:
+    """Line segments ``starts[i]`` -> ``ends[i]`` (n, 3) [m]; ``width`` in pixels. Lines cost
+    ~100x less than capsules in software GL; degenerate segments are skipped."""
+    import mujoco
+    keep = np.linalg.norm(ends - starts, axis=1) > 1e-6
+    starts, ends = starts[keep], ends[keep]
     room = scene.maxgeom - scene.ngeom
     color = np.asarray(rgba, dtype=np.float32)
     zeros3, zeros9 = np.zeros(3), np.zeros(9)
@@ -110,14 +105,20 @@ def _add_polyline(scene, points: np.ndarray, rgba, width: float) -> None:
         scene.ngeom += 1
 
 
+@functools.lru_cache(maxsize=8)
+def _font(size: int):
+    from PIL import ImageFont
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1
+        return ImageFont.load_default()
+
+
 def _overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img, "RGBA")
-    try:
-        font = ImageFont.load_default(size=max(12, frame.shape[0] // 32))
-    except TypeError:  # Pillow < 10.1
-        font = ImageFont.load_default()
+    font = _font(max(12, frame.shape[0] // 32))
     pad = 6
     boxes = [draw.textbbox((0, 0), line, font=font) for line in lines]
     w = max(b[2] for b in boxes) + 2 * pad
@@ -130,81 +131,89 @@ def _overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
     return np.asarray(img)
 
 
-def _stream_video(out: Path, spec: VideoSpec, renderer, t_log: np.ndarray, draw, *, progress: bool) -> None:
-    """Draw a frame at each video time (``draw(t, k)``, k the logged sample nearest t) and
-    stream it to the encoder; closes the writer and the renderer whatever happens."""
-    dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
-    times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
-    writer = _open_writer(out, spec.fps)
-    bar = _bar(len(times), "render", progress)
-    try:
-        for t in times:
-            writer.append_data(draw(float(t), min(int(round(t / dt_log)), len(t_log) - 1)))
-            if bar is not None:
-                bar.update(1)
-    finally:
-        writer.close()
-        if bar is not None:
-            bar.close()
-        renderer.close()
-
-
 def frame_times(duration: float, fps: int) -> np.ndarray:
     """Video frame times [s]: ``round(duration * fps)`` frames at 1/fps."""
     return np.arange(int(round(duration * fps))) / fps
 
 
+
+
+def _log_indices(t_log: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """For each video time, the logged sample nearest to it."""
+    dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+    return np.minimum(np.round(times / dt_log).astype(int), max(len(t_log) - 1, 0))
+
+
 # --- quadrotor ------------------------------------------------------------------------------
-def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = VideoSpec(), *,
-                         reference=None, progress: bool = False) -> Path:
-    """Render a quadrotor RunResult (either plant) to ``out`` (.mp4). Returns the path."""
-    import mujoco
+class QuadrotorFrames:
+    """The frames of a quadrotor RunResult (either plant), drawn with the MuJoCo model as a
+    puppet. Picklable until ``open()``, so segments can be drawn in worker processes."""
 
-    from testbed.plants.quadrotor import MujocoQuadrotor
-
-    spec.check(QUAD_CAMERAS)
-    out = check_output_path(out)
-    reference = reference if reference is not None else scenario.reference()
-    gates = tuple(getattr(scenario, "gates", ()) or ())
-    puppet = MujocoQuadrotor(scenario.params, scenario.model.with_gates(gates) if gates else scenario.model)
-    try:
-        renderer = make_renderer(puppet.model, width=spec.width, height=spec.height)
+    def __init__(self, result, scenario, spec: VideoSpec, reference=None) -> None:
+        self.result, self.scenario, self.spec = result, scenario, spec
+        self.reference = reference if reference is not None else scenario.reference()
         t_log, states = result.series["time"], result.series["state"]
         dur = float(t_log[-1]) if len(t_log) else 0.0
-        dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
-        ref_t = np.linspace(0.0, min(getattr(reference, "duration", dur), max(dur, 1e-3)), 150)
-        ref_path = np.array([reference.sample(float(t)).position for t in ref_t])
-        camera = mujoco.MjvCamera()
-        _setup_quad_camera(camera, spec.camera, ref_path, states)
-        grid = _floor_grid(np.vstack([ref_path, states[:, 0:3]]))
-        stride = max(1, int(round(0.05 / dt_log)))  # a trail point every 50 ms
-        heading = None
+        self.times = frame_times(dur, spec.fps)
+        self.n_frames = len(self.times)
+        self.k = _log_indices(t_log, self.times)
+        self.dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+        ref_t = np.linspace(0.0, min(getattr(self.reference, "duration", dur), max(dur, 1e-3)), 150)
+        self.ref_path = np.array([self.reference.sample(float(t)).position for t in ref_t])
+        grid = _floor_grid(np.vstack([self.ref_path, states[:, 0:3]]))
+        self.grid = (np.array([a for a, _ in grid]), np.array([b for _, b in grid]))
+        self.headings = _chase_headings(states[self.k, 3:5]) if spec.camera == "chase" else None
+        self._puppet = self._renderer = self._camera = None
 
-        def draw(t: float, k: int) -> np.ndarray:
-            nonlocal heading
-            x = states[k]
-            puppet.set_state(x, time=t)
-            if spec.camera == "chase":
-                heading = _chase(camera, x, heading)
-            renderer.update_scene(puppet.data, camera)
-            for a, b in grid:
-                _add_polyline(renderer.scene, np.array([a, b]), (0.55, 0.6, 0.66, 1.0), 1.0)
-            _add_polyline(renderer.scene, ref_path, (0.1, 0.8, 0.2, 0.8), 2.0)
-            k0 = max(0, k - int(spec.trail_seconds / dt_log))
-            _add_polyline(renderer.scene, np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]]),
-                          (0.15, 0.45, 1.0, 1.0), 3.0)
-            frame = renderer.render()
-            if spec.overlay:
-                err = np.linalg.norm(x[0:3] - reference.sample(t).position)
-                frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
-                                         f"speed {np.linalg.norm(x[3:6]):5.2f} m/s",
-                                         f"position error {err:6.3f} m"])
-            return frame
+    def open(self) -> None:
+        import mujoco
 
-        _stream_video(out, spec, renderer, t_log, draw, progress=progress)
-    finally:
-        puppet.close()
-    return out
+        from testbed.plants.quadrotor import MujocoQuadrotor
+        gates = tuple(getattr(self.scenario, "gates", ()) or ())
+        model = self.scenario.model.with_gates(gates) if gates else self.scenario.model
+        self._puppet = MujocoQuadrotor(self.scenario.params, model)
+        self._renderer = make_renderer(self._puppet.model, width=self.spec.width, height=self.spec.height)
+        self._camera = mujoco.MjvCamera()
+        _setup_quad_camera(self._camera, self.spec.camera, self.ref_path, self.result.series["state"])
+
+    def draw(self, i: int) -> np.ndarray:
+        states, k, t = self.result.series["state"], int(self.k[i]), float(self.times[i])
+        x = states[k]
+        self._puppet.set_state(x, time=t)
+        if self.headings is not None:
+            self._camera.lookat[:] = x[0:3]
+            self._camera.azimuth = self.headings[i]
+        scene = self._renderer.scene
+        self._renderer.update_scene(self._puppet.data, self._camera)
+        _add_segments(scene, *self.grid, (0.55, 0.6, 0.66, 1.0), 1.0)
+        _add_polyline(scene, self.ref_path, (0.1, 0.8, 0.2, 0.8), 2.0)
+        stride = max(1, int(round(0.05 / self.dt_log)))  # a trail point every 50 ms
+        k0 = max(0, k - int(self.spec.trail_seconds / self.dt_log))
+        _add_polyline(scene, np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]]), (0.15, 0.45, 1.0, 1.0), 3.0)
+        frame = self._renderer.render()
+        if self.spec.overlay:
+            err = np.linalg.norm(x[0:3] - self.reference.sample(t).position)
+            frame = _overlay(frame, [f"t = {t:5.2f} s   {self.result.controller} / {self.result.plant}",
+                                     f"speed {np.linalg.norm(x[3:6]):5.2f} m/s",
+                                     f"position error {err:6.3f} m"])
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+        if self._puppet is not None:
+            self._puppet.close()
+        self._puppet = self._renderer = self._camera = None
+
+
+def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = VideoSpec(), *,
+                         reference=None, workers: int | None = None, progress: bool = False) -> Path:
+    """Render a quadrotor RunResult (either plant) to ``out`` (.mp4) on ``workers`` processes
+    (default: all cores). Returns the path."""
+    spec.check(QUAD_CAMERAS)
+    out = check_output_path(out)
+    return write_video(QuadrotorFrames(result, scenario, spec, reference), out, spec.fps,
+                       workers=workers, progress=progress)
 
 
 def _floor_grid(points: np.ndarray, *, spacing: float = 2.0, margin: float = 6.0) -> list:
@@ -229,27 +238,31 @@ def _setup_quad_camera(camera, kind: str, ref_path: np.ndarray, states: np.ndarr
         camera.distance, camera.elevation = 3.5, -18.0
 
 
-def _chase(camera, x: np.ndarray, heading: float | None) -> float:
-    """Behind the vehicle along its horizontal velocity (heading smoothed between frames)."""
-    v = x[3:5]
+def _next_heading(v: np.ndarray, heading: float | None) -> float:
+    """Chase-camera azimuth [deg] behind the horizontal velocity ``v`` (2,) [m/s], smoothed
+    from the previous frame's ``heading``; it holds still below 0.5 m/s."""
     target = float(np.degrees(np.arctan2(v[1], v[0]))) if np.linalg.norm(v) > 0.5 else (
         heading if heading is not None else 0.0)
     if heading is None:
         heading = target
-    heading += 0.15 * ((target - heading + 180.0) % 360.0 - 180.0)
+    return heading + 0.15 * ((target - heading + 180.0) % 360.0 - 180.0)
+
+
+def _chase_headings(velocities: np.ndarray) -> np.ndarray:
+    """The chase azimuth of every frame (n,) [deg] from its horizontal velocity (n, 2), computed
+    up front so any segment of the video can be drawn on its own."""
+    out, heading = np.empty(len(velocities)), None
+    for i, v in enumerate(velocities):
+        heading = out[i] = _next_heading(v, heading)
+    return out
+
+
+def _chase(camera, x: np.ndarray, heading: float | None) -> float:
+    """Aim ``camera`` behind the vehicle at state ``x``; returns the new heading [deg]."""
+    heading = _next_heading(x[3:5], heading)
     camera.lookat[:] = x[0:3]
     camera.azimuth = heading
     return heading
-
-
-def _bar(total: int, desc: str, enabled: bool):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, desc=desc, unit="frame", leave=False)
 
 
 def iter_frames(path: str | Path) -> Iterator[np.ndarray]:
@@ -264,33 +277,48 @@ def iter_frames(path: str | Path) -> Iterator[np.ndarray]:
 
 
 # --- wing section ---------------------------------------------------------------------------
-def render_wing_run(result, out: str | Path, spec: VideoSpec = VideoSpec(camera="side"), *,
-                    params="default", progress: bool = False) -> Path:
-    """Render a wing RunResult (either plant) with the MuJoCo wing as a puppet: plunge, pitch
-    and flap motion seen from the side, with t, h, α, β in the overlay."""
-    from testbed.plants.wing import MujocoWingPlant
+class WingFrames:
+    """The frames of a wing RunResult (either plant) with the MuJoCo wing as a puppet: plunge,
+    pitch and flap motion, with t, h, α, β in the overlay. Picklable until ``open()``."""
 
+    def __init__(self, result, spec: VideoSpec, params="default") -> None:
+        self.result, self.spec, self.params = result, spec, params
+        t_log = result.series["time"]
+        self.times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
+        self.n_frames = len(self.times)
+        self.k = _log_indices(t_log, self.times)
+        self._puppet = self._renderer = None
+
+    def open(self) -> None:
+        from testbed.plants.wing import MujocoWingPlant
+        self._puppet = MujocoWingPlant(params=self.params)
+        self._renderer = make_renderer(self._puppet.model, width=self.spec.width, height=self.spec.height)
+
+    def draw(self, i: int) -> np.ndarray:
+        x = self.result.series["state"][int(self.k[i])].copy()
+        limit = self._puppet.params.flap_limit
+        x[4] = np.clip(x[4], -limit, limit)
+        self._puppet.reset(x)
+        self._renderer.update_scene(self._puppet.data, camera=self.spec.camera)
+        frame = self._renderer.render()
+        if self.spec.overlay:
+            frame = _overlay(frame, [f"t = {self.times[i]:5.2f} s   {self.result.controller} / {self.result.plant}",
+                                     f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
+                                     f"flap {np.degrees(x[4]):+6.2f} deg"])
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+        if self._puppet is not None:
+            self._puppet.close()
+        self._puppet = self._renderer = None
+
+
+def render_wing_run(result, out: str | Path, spec: VideoSpec = VideoSpec(camera="side"), *,
+                    params="default", workers: int | None = None, progress: bool = False) -> Path:
+    """Render a wing RunResult (either plant) to ``out`` (.mp4) on ``workers`` processes
+    (default: all cores). Returns the path."""
     spec.check(WING_CAMERAS)
     out = check_output_path(out)
-    puppet = MujocoWingPlant(params=params)
-    try:
-        renderer = make_renderer(puppet.model, width=spec.width, height=spec.height)
-        t_log, states = result.series["time"], result.series["state"]
-        limit = puppet.params.flap_limit
-
-        def draw(t: float, k: int) -> np.ndarray:
-            x = states[k].copy()
-            x[4] = np.clip(x[4], -limit, limit)
-            puppet.reset(x)
-            renderer.update_scene(puppet.data, camera=spec.camera)
-            frame = renderer.render()
-            if spec.overlay:
-                frame = _overlay(frame, [f"t = {t:5.2f} s   {result.controller} / {result.plant}",
-                                         f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
-                                         f"flap {np.degrees(x[4]):+6.2f} deg"])
-            return frame
-
-        _stream_video(out, spec, renderer, t_log, draw, progress=progress)
-    finally:
-        puppet.close()
-    return out
+    return write_video(WingFrames(result, spec, params), out, spec.fps, workers=workers, progress=progress)

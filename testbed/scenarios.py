@@ -161,14 +161,20 @@ def one_minus_cos_wrench(*, force: float = 0.0, torque: float = 0.0, duration: f
     return Wrench(force=f, torque=m)
 
 
-def _reference_factory(name: str, *, check: bool = True):
-    def load():
-        if check:
+@dataclass(frozen=True)
+class _NamedReference:
+    """Builds a shipped reference by name when called (a picklable factory, so scenarios can be
+    sent to worker processes)."""
+
+    name: str
+    check: bool = True
+
+    def __call__(self):
+        if self.check:
             from testbed.references import load_reference
-            return load_reference(name)
+            return load_reference(self.name)
         from testbed.references import ellipse_reference
-        return ellipse_reference(name, check=False)
-    return load
+        return ellipse_reference(self.name, check=False)
 
 
 def _race_gates(name: str) -> tuple:
@@ -187,7 +193,7 @@ def _register_thesis_scenarios() -> None:
     for k in (1, 2, 3):
         name = f"race{k}"
         base = QuadrotorScenario(name, f"RACE{k}: the 7-gate track at up to {5 + 5 * k} m/s, drag as the "
-                                 "unknown disturbance", _race_duration(name), _reference_factory(name),
+                                 "unknown disturbance", _race_duration(name), _NamedReference(name),
                                  tags=("race", "table6"), gates=_race_gates(name))
         register(base)
         register(base.with_(name=f"{name}_slung_load", description=base.description.replace(
@@ -202,7 +208,7 @@ def _register_thesis_scenarios() -> None:
         kind = "horizontal" if case.orientation == "h" else "vertical"
         register(QuadrotorScenario(case.name, f"{kind} ellipse n={case.n:g}, V={case.v_max:g} m/s, "
                                    f"a={case.a_max:g} m/s² (Table VIII grid)", DURATION,
-                                   _reference_factory(case.name, check=False),
+                                   _NamedReference(case.name, check=False),
                                    model=QuadrotorModelConfig(crash_height=None), tags=("ellipse", "table8")))
 
 

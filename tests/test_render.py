@@ -129,3 +129,66 @@ def test_render_from_a_fresh_shell_without_mujoco_gl(tmp_path):
                          env=env, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert sum(1 for _ in iter_frames(out)) == 8 * 5
+
+
+def test_segments_cover_every_frame_once():
+    from testbed.video import MIN_SECONDS_PER_SEGMENT, segment_bounds, segment_count
+    for n, k in [(600, 2), (601, 3), (7, 7), (10, 1)]:
+        bounds = segment_bounds(n, k)
+        assert bounds[0][0] == 0 and bounds[-1][1] == n and len(bounds) == k
+        assert all(b[1] == c[0] for b, c in zip(bounds, bounds[1:]))
+        sizes = [b - a for a, b in bounds]
+        assert max(sizes) - min(sizes) <= 1
+    fps = 10
+    assert segment_count(int(3 * MIN_SECONDS_PER_SEGMENT * fps), fps, 8) == 3  # no segment under the minimum
+    assert segment_count(5, fps, 4) == 1
+    with pytest.raises(TestbedError, match="render workers must be >= 1"):
+        segment_count(100, fps, 0)
+
+
+def test_video_drawn_in_segments_equals_the_single_process_video(tmp_path):
+    """Two worker processes, each drawing half the frames (the chase heading computed up front),
+    give the pictures one process draws: each decoded frame is as close to the directly drawn
+    frame as the single-process video's (h264's own loss), and the two halves join seamlessly."""
+    from testbed.render import QuadrotorFrames
+    scenario = get_scenario("race1_slung_load").with_(duration=4.0)
+    result = run_scenario(scenario, make_controller("pd", scenario), plant="analytic")
+    spec = VideoSpec(width=160, height=128, fps=10)
+    one = list(iter_frames(render_quadrotor_run(result, scenario, tmp_path / "one.mp4", spec, workers=1)))
+    two = list(iter_frames(render_quadrotor_run(result, scenario, tmp_path / "two.mp4", spec, workers=2)))
+    source = QuadrotorFrames(result, scenario, spec)
+    source.open()
+    try:
+        drawn = [source.draw(i).astype(float) for i in range(source.n_frames)]
+    finally:
+        source.close()
+    assert len(one) == len(two) == len(drawn) == 40
+    loss_one = np.array([np.abs(f - d).mean() for f, d in zip(one, drawn)])
+    loss_two = np.array([np.abs(f - d).mean() for f, d in zip(two, drawn)])
+    assert np.all(loss_two <= 1.25 * loss_one + 0.5), (loss_one, loss_two)
+    neighbour = np.abs(drawn[19] - drawn[21]).mean()  # frames 19 | 20 straddle the segment boundary
+    assert loss_two[19] < neighbour and loss_two[20] < neighbour
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.mp4", "two.mp4"]  # no segments left behind
+
+
+def test_a_failing_render_worker_leaves_no_video(tmp_path):
+    from testbed.video import write_video
+    with pytest.raises(RuntimeError, match="frame 13 cannot be drawn"):
+        write_video(_FailingFrames(), tmp_path / "bad.mp4", fps=5, workers=2)
+    assert list(tmp_path.iterdir()) == []
+
+
+class _FailingFrames:
+    """A picklable frame source whose frame 13 fails (in whichever worker draws it)."""
+    n_frames = 20
+
+    def open(self):
+        pass
+
+    def draw(self, i):
+        if i == 13:
+            raise RuntimeError("frame 13 cannot be drawn")
+        return np.full((32, 32, 3), 10 * i, dtype=np.uint8)
+
+    def close(self):
+        pass
