@@ -9,6 +9,7 @@ per cell) and summarised in words.
 from __future__ import annotations
 
 import itertools
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -123,6 +124,7 @@ def summary_text(rows: list[dict], grid: StressGrid) -> str:
                     parts.append(f"{v:g}: {100 * np.mean([r['status'] == 'finished' for r in sel]):.0f}%"
                                  if axis != "track" else f"{v}: {100 * np.mean([r['status'] == 'finished' for r in sel]):.0f}%")
             lines.append(f"  - finished by {axis}: " + ", ".join(parts))
+        lines += _failure_evidence(mine)
         worst = sorted(mine, key=lambda r: -float(r.get("metric:peak_tension") or 0))[:3]
         for r in worst:
             lines.append(f"  - peak tension {float(r['metric:peak_tension']):.1f} N, "
@@ -131,6 +133,34 @@ def summary_text(rows: list[dict], grid: StressGrid) -> str:
                          f"L={_value(r, 'cable_length'):g} k={_value(r, 'stiffness'):g} c={_value(r, 'damping'):g} "
                          f"-> {r['status']} {r['reason'][:80]}")
     return "\n".join(lines) + "\n"
+
+
+_EVIDENCE = (("max_body_rate", "max|Ω| [rad/s]", "{:.1f}"), ("rotor_saturation_time", "rotor saturation [s]", "{:.2f}"),
+             ("peak_tension", "peak tension [N]", "{:.1f}"), ("slack_to_taut_snaps", "slack-to-taut snaps", "{:.0f}"),
+             ("simulated_time", "flown [s]", "{:.1f}"))
+
+
+def _failure_evidence(rows: list[dict]) -> list[str]:
+    """Why cases fail: their exit reasons (times stripped) and the medians of the stress
+    metrics for failed against finished cases."""
+    failed = [r for r in rows if r["status"] != "finished"]
+    if not failed:
+        return []
+    finished = [r for r in rows if r["status"] == "finished"]
+    reasons: dict[str, int] = {}
+    for r in failed:
+        why = re.sub(r"^.*?\bat t=[-+0-9.e]+ s:?\s*", "", r["reason"] or r["status"]).strip()
+        reasons[f"{r['status']}: {why}"] = reasons.get(f"{r['status']}: {why}", 0) + 1
+    out = ["  - failures: " + "; ".join(f"{why} ({n})" for why, n in sorted(reasons.items(), key=lambda kv: -kv[1]))]
+
+    def median(sel, key):
+        values = [float(r[f"metric:{key}"]) for r in sel if r.get(f"metric:{key}") not in (None, "", "nan")]
+        return float(np.median(values)) if values else float("nan")
+
+    cells = [f"{label} {fmt.format(median(failed, key))} vs {fmt.format(median(finished, key))}"
+             for key, label, fmt in _EVIDENCE]
+    out.append("  - medians, failed vs finished: " + ", ".join(cells))
+    return out
 
 
 def run_stress(out: Path = Path("renders/stress"), results: Path = Path("results/stress_slung_load"), *,
