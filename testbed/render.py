@@ -144,26 +144,56 @@ def _log_indices(t_log: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.minimum(np.round(times / dt_log).astype(int), max(len(t_log) - 1, 0))
 
 
+class _PuppetFrames:
+    """Frames of a logged run replayed into a MuJoCo puppet: one frame per video time, the
+    logged sample nearest to it. Subclasses build the puppet in ``open`` and draw in ``draw``."""
+
+    def __init__(self, result, spec: VideoSpec) -> None:
+        self.result, self.spec = result, spec
+        t_log = result.series["time"]
+        self.times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
+        self.n_frames = len(self.times)
+        self.k = _log_indices(t_log, self.times)
+        self.dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+        self._puppet = self._renderer = None
+
+    def _open_puppet(self, puppet) -> None:
+        self._puppet = puppet
+        self._renderer = make_renderer(puppet.model, width=self.spec.width, height=self.spec.height)
+
+    def _finish(self, i: int, lines: list[str]) -> np.ndarray:
+        """Render the scene built for frame ``i`` and add the overlay (time, run, ``lines``)."""
+        frame = self._renderer.render()
+        if not self.spec.overlay:
+            return frame
+        head = f"t = {self.times[i]:5.2f} s   {self.result.controller} / {self.result.plant}"
+        return _overlay(frame, [head, *lines])
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+        if self._puppet is not None:
+            self._puppet.close()
+        self._puppet = self._renderer = None
+
+
 # --- quadrotor ------------------------------------------------------------------------------
-class QuadrotorFrames:
+class QuadrotorFrames(_PuppetFrames):
     """The frames of a quadrotor RunResult (either plant), drawn with the MuJoCo model as a
     puppet. Picklable until ``open()``, so segments can be drawn in worker processes."""
 
     def __init__(self, result, scenario, spec: VideoSpec, reference=None) -> None:
-        self.result, self.scenario, self.spec = result, scenario, spec
+        super().__init__(result, spec)
+        self.scenario = scenario
         self.reference = reference if reference is not None else scenario.reference()
-        t_log, states = result.series["time"], result.series["state"]
-        dur = float(t_log[-1]) if len(t_log) else 0.0
-        self.times = frame_times(dur, spec.fps)
-        self.n_frames = len(self.times)
-        self.k = _log_indices(t_log, self.times)
-        self.dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+        states = result.series["state"]
+        dur = float(self.times[-1]) if self.n_frames else 0.0
         ref_t = np.linspace(0.0, min(getattr(self.reference, "duration", dur), max(dur, 1e-3)), 150)
         self.ref_path = np.array([self.reference.sample(float(t)).position for t in ref_t])
         grid = _floor_grid(np.vstack([self.ref_path, states[:, 0:3]]))
         self.grid = (np.array([a for a, _ in grid]), np.array([b for _, b in grid]))
         self.headings = _chase_headings(states[self.k, 3:5]) if spec.camera == "chase" else None
-        self._puppet = self._renderer = self._camera = None
+        self._camera = None
 
     def open(self) -> None:
         import mujoco
@@ -171,8 +201,7 @@ class QuadrotorFrames:
         from testbed.plants.quadrotor import MujocoQuadrotor
         gates = tuple(getattr(self.scenario, "gates", ()) or ())
         model = self.scenario.model.with_gates(gates) if gates else self.scenario.model
-        self._puppet = MujocoQuadrotor(self.scenario.params, model)
-        self._renderer = make_renderer(self._puppet.model, width=self.spec.width, height=self.spec.height)
+        self._open_puppet(MujocoQuadrotor(self.scenario.params, model))
         self._camera = mujoco.MjvCamera()
         _setup_quad_camera(self._camera, self.spec.camera, self.ref_path, self.result.series["state"])
 
@@ -190,20 +219,8 @@ class QuadrotorFrames:
         stride = max(1, int(round(0.05 / self.dt_log)))  # a trail point every 50 ms
         k0 = max(0, k - int(self.spec.trail_seconds / self.dt_log))
         _add_polyline(scene, np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]]), (0.15, 0.45, 1.0, 1.0), 3.0)
-        frame = self._renderer.render()
-        if self.spec.overlay:
-            err = np.linalg.norm(x[0:3] - self.reference.sample(t).position)
-            frame = _overlay(frame, [f"t = {t:5.2f} s   {self.result.controller} / {self.result.plant}",
-                                     f"speed {np.linalg.norm(x[3:6]):5.2f} m/s",
-                                     f"position error {err:6.3f} m"])
-        return frame
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-        if self._puppet is not None:
-            self._puppet.close()
-        self._puppet = self._renderer = self._camera = None
+        err = np.linalg.norm(x[0:3] - self.reference.sample(t).position) if self.spec.overlay else 0.0
+        return self._finish(i, [f"speed {np.linalg.norm(x[3:6]):5.2f} m/s", f"position error {err:6.3f} m"])
 
 
 def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = VideoSpec(), *,
@@ -277,22 +294,17 @@ def iter_frames(path: str | Path) -> Iterator[np.ndarray]:
 
 
 # --- wing section ---------------------------------------------------------------------------
-class WingFrames:
+class WingFrames(_PuppetFrames):
     """The frames of a wing RunResult (either plant) with the MuJoCo wing as a puppet: plunge,
     pitch and flap motion, with t, h, α, β in the overlay. Picklable until ``open()``."""
 
     def __init__(self, result, spec: VideoSpec, params="default") -> None:
-        self.result, self.spec, self.params = result, spec, params
-        t_log = result.series["time"]
-        self.times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
-        self.n_frames = len(self.times)
-        self.k = _log_indices(t_log, self.times)
-        self._puppet = self._renderer = None
+        super().__init__(result, spec)
+        self.params = params
 
     def open(self) -> None:
         from testbed.plants.wing import MujocoWingPlant
-        self._puppet = MujocoWingPlant(params=self.params)
-        self._renderer = make_renderer(self._puppet.model, width=self.spec.width, height=self.spec.height)
+        self._open_puppet(MujocoWingPlant(params=self.params))
 
     def draw(self, i: int) -> np.ndarray:
         x = self.result.series["state"][int(self.k[i])].copy()
@@ -300,19 +312,8 @@ class WingFrames:
         x[4] = np.clip(x[4], -limit, limit)
         self._puppet.reset(x)
         self._renderer.update_scene(self._puppet.data, camera=self.spec.camera)
-        frame = self._renderer.render()
-        if self.spec.overlay:
-            frame = _overlay(frame, [f"t = {self.times[i]:5.2f} s   {self.result.controller} / {self.result.plant}",
-                                     f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
-                                     f"flap {np.degrees(x[4]):+6.2f} deg"])
-        return frame
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-        if self._puppet is not None:
-            self._puppet.close()
-        self._puppet = self._renderer = None
+        return self._finish(i, [f"h {1e3 * x[0]:+7.2f} mm   alpha {np.degrees(x[1]):+6.2f} deg",
+                                f"flap {np.degrees(x[4]):+6.2f} deg"])
 
 
 def render_wing_run(result, out: str | Path, spec: VideoSpec = VideoSpec(camera="side"), *,
