@@ -67,6 +67,11 @@ def _cmd_run(args) -> int:
     for key, value in result.metrics.items():
         print(f"  {key:24s} {value:.6g}")
     print(f"saved {path}")
+    if args.plot:
+        from testbed.plots import plot_run
+        figure = path.with_suffix(".png")
+        plot_run(result, figure)
+        print(f"figure {figure}")
     return 0 if result.finished else 3
 
 
@@ -193,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results"))
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--plot", action="store_true", help="also save a PNG of the run beside the RunResult")
     p.set_defaults(func=_cmd_run)
     p = add("fidelity", "open-loop physics-fidelity report: MuJoCo plant vs its analytic model")
     p.add_argument("plant", choices=("quadrotor", "wing"))

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.registry import make_controller
+from testbed.plots import pyplot, position_error
 from testbed.render import VideoSpec, check_output_path, render_quadrotor_run
 from testbed.runner import run_scenario
 from testbed.scenarios import get_scenario
@@ -22,22 +23,11 @@ CONTROLLERS = ("tightly-coupled", "loosely-coupled")
 THESIS_TABLE7_RACE1 = {"tightly-coupled": (0.045, 7.14), "loosely-coupled": (0.24, 12.73)}
 
 
-def _position_error(result) -> tuple[np.ndarray, np.ndarray]:
-    scenario = get_scenario(result.scenario)
-    reference = scenario.reference()
-    t = result.series["time"]
-    ref = np.array([reference.sample(float(ti)).position for ti in t])
-    return t, np.linalg.norm(result.series["state"][:, 0:3] - ref, axis=1)
-
-
 def comparison_figure(results: dict, path: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     for name, r in results.items():
-        t, err = _position_error(r)
+        t, err = position_error(r)
         axes[0].plot(t, err, label=f"{name}: mean {err.mean():.3f} m")
         if "cable_tension" in r.series:
             axes[1].plot(t, r.series["cable_tension"], label=name, linewidth=0.8)
