@@ -11,11 +11,13 @@ be sent to a worker before it is opened.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing as mp
 import os
+import pickle
 import subprocess
+import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 from typing import Protocol
 
@@ -107,51 +109,73 @@ def _write_frames(source: FrameSource, start: int, stop: int, path: Path, fps: i
 
 
 # --- several processes ------------------------------------------------------------------------
-_frames_done = None  # a shared counter in each worker, set by _init_worker
-
-
-def _init_worker(counter, gl_threads: int) -> None:
-    global _frames_done
-    _frames_done = counter
-    # llvmpipe reads this when the GL context is made: one rasteriser thread per core we own
-    os.environ["LP_NUM_THREADS"] = str(gl_threads)
-
-
-def _count_frame(n: int) -> None:
-    with _frames_done.get_lock():
-        _frames_done.value += n
-
-
-def _segment_job(source: FrameSource, start: int, stop: int, path: str, fps: int) -> str:
-    _write_frames(source, start, stop, Path(path), fps, _count_frame)
-    return path
-
+# Each segment is drawn by `python -m testbed.video JOB`: a fresh interpreter (no GL context or
+# MuJoCo state inherited) that, unlike multiprocessing's spawn, never re-runs the caller's
+# script, so a user's unguarded top-level script can render too. Progress comes back as one
+# line per frame on the worker's stdout; its stderr goes to a log that a failure quotes.
 
 def _render_segments(source: FrameSource, fps: int, bounds: list[tuple[int, int]], folder: Path, bar) -> list[Path]:
-    ctx = mp.get_context("spawn")  # a fresh interpreter: no GL context or MuJoCo state inherited
-    counter = ctx.Value("q", 0)
-    gl_threads = max(1, available_cores() // len(bounds))
-    paths = [folder / f"segment{k:03d}.mp4" for k in range(len(bounds))]
-    with cf.ProcessPoolExecutor(len(bounds), mp_context=ctx, initializer=_init_worker,
-                                initargs=(counter, gl_threads)) as pool:
-        futures = [pool.submit(_segment_job, source, a, b, str(p), fps) for (a, b), p in zip(bounds, paths)]
-        try:
-            pending = set(futures)
-            shown = 0
-            while pending:
-                done, pending = cf.wait(pending, timeout=0.25)
-                for f in done:
-                    f.result()  # a worker's exception ends the render here
-                if bar is not None:
-                    bar.update(counter.value - shown)
-                    shown = counter.value
-        except BaseException as exc:
-            for f in futures:
-                f.cancel()
-            if isinstance(exc, cf.process.BrokenProcessPool):
-                raise TestbedError(f"a render worker died ({exc}); rerun with --render-workers 1 to see why") from None
-            raise
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)  # import what the caller imports
+    env["LP_NUM_THREADS"] = str(max(1, available_cores() // len(bounds)))  # llvmpipe threads per worker
+    paths, workers, readers = [], [], []
+    done = [0] * len(bounds)
+    try:
+        for k, (start, stop) in enumerate(bounds):
+            job, path, log = folder / f"segment{k:03d}.pkl", folder / f"segment{k:03d}.mp4", folder / f"segment{k:03d}.log"
+            with open(job, "wb") as f:
+                pickle.dump((source, start, stop, str(path), fps), f)
+            with open(log, "wb") as err:
+                proc = subprocess.Popen([sys.executable, "-m", "testbed.video", str(job)], stdout=subprocess.PIPE,
+                                        stderr=err, stdin=subprocess.DEVNULL, env=env)
+            paths.append(path)
+            workers.append((proc, log))
+            readers.append(threading.Thread(target=_count_lines, args=(proc.stdout, done, k), daemon=True))
+            readers[-1].start()
+        shown = 0
+        while any(proc.poll() is None for proc, _ in workers):
+            for proc, log in workers:
+                if proc.poll() not in (None, 0):
+                    raise TestbedError(f"a render worker failed: {_last_error(log)}")
+            if bar is not None and sum(done) > shown:
+                bar.update(sum(done) - shown)
+                shown = sum(done)
+            time.sleep(0.2)
+        for proc, log in workers:
+            if proc.returncode != 0:
+                raise TestbedError(f"a render worker failed: {_last_error(log)}")
+        for r in readers:
+            r.join()
+        if bar is not None and sum(done) > shown:
+            bar.update(sum(done) - shown)
+    finally:
+        for proc, _ in workers:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            proc.stdout.close()
     return paths
+
+
+def _count_lines(stream, done: list[int], k: int) -> None:
+    for _ in stream:
+        done[k] += 1
+
+
+def _last_error(log: Path) -> str:
+    lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    return lines[-1] if lines else "no message (killed?)"
+
+
+def _segment_main(job: str) -> None:
+    with open(job, "rb") as f:
+        source, start, stop, path, fps = pickle.load(f)
+
+    def tick(_n: int) -> None:
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+
+    _write_frames(source, start, stop, Path(path), fps, tick)
 
 
 def _concatenate(parts: list[Path], out: Path) -> None:
@@ -174,3 +198,7 @@ def _bar(total: int, desc: str, enabled: bool):
     except ImportError:
         return None
     return tqdm(total=total, desc=desc, unit="frame", leave=False)
+
+
+if __name__ == "__main__":
+    _segment_main(sys.argv[1])

@@ -173,7 +173,7 @@ def test_video_drawn_in_segments_equals_the_single_process_video(tmp_path):
 
 def test_a_failing_render_worker_leaves_no_video(tmp_path):
     from testbed.video import write_video
-    with pytest.raises(RuntimeError, match="frame 13 cannot be drawn"):
+    with pytest.raises(TestbedError, match="render worker failed: RuntimeError: frame 13 cannot be drawn"):
         write_video(_FailingFrames(), tmp_path / "bad.mp4", fps=5, workers=2)
     assert list(tmp_path.iterdir()) == []
 
