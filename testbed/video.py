@@ -115,39 +115,53 @@ def _write_frames(source: FrameSource, start: int, stop: int, path: Path, fps: i
 # line per frame on the worker's stdout; its stderr goes to a log that a failure quotes.
 
 def _render_segments(source: FrameSource, fps: int, bounds: list[tuple[int, int]], folder: Path, bar) -> list[Path]:
-    env = dict(os.environ)
+    """Draw ``bounds[1:]`` in worker processes and ``bounds[0]`` here meanwhile (this process
+    has everything imported already); returns the segment files in order."""
+    gl_threads = str(max(1, available_cores() // len(bounds)))  # llvmpipe rasteriser threads each
+    env = dict(os.environ, LP_NUM_THREADS=gl_threads)
     env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)  # import what the caller imports
-    env["LP_NUM_THREADS"] = str(max(1, available_cores() // len(bounds)))  # llvmpipe threads per worker
-    paths, workers, readers = [], [], []
+    paths = [folder / f"segment{k:03d}.mp4" for k in range(len(bounds))]
     done = [0] * len(bounds)
+    workers: list[tuple[subprocess.Popen, Path]] = []
+    shown = 0
+
+    def report() -> None:
+        nonlocal shown
+        for proc, log in workers:
+            if proc.poll() not in (None, 0):
+                raise TestbedError(f"a render worker failed: {_last_error(log)}")
+        if bar is not None and sum(done) > shown:
+            bar.update(sum(done) - shown)
+            shown = sum(done)
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if done[0] % 10 == 0:
+            report()
+
     try:
-        for k, (start, stop) in enumerate(bounds):
-            job, path, log = folder / f"segment{k:03d}.pkl", folder / f"segment{k:03d}.mp4", folder / f"segment{k:03d}.log"
+        for k in range(1, len(bounds)):
+            job, log = folder / f"segment{k:03d}.pkl", folder / f"segment{k:03d}.log"
             with open(job, "wb") as f:
-                pickle.dump((source, start, stop, str(path), fps), f)
+                pickle.dump((source, *bounds[k], str(paths[k]), fps), f)
             with open(log, "wb") as err:
                 proc = subprocess.Popen([sys.executable, "-m", "testbed.video", str(job)], stdout=subprocess.PIPE,
                                         stderr=err, stdin=subprocess.DEVNULL, env=env)
-            paths.append(path)
             workers.append((proc, log))
-            readers.append(threading.Thread(target=_count_lines, args=(proc.stdout, done, k), daemon=True))
-            readers[-1].start()
-        shown = 0
+            threading.Thread(target=_count_lines, args=(proc.stdout, done, k), daemon=True).start()
+        saved = os.environ.get("LP_NUM_THREADS")
+        os.environ["LP_NUM_THREADS"] = gl_threads  # read when this process' GL context is made
+        try:
+            _write_frames(source, *bounds[0], paths[0], fps, tick)
+        finally:
+            if saved is None:
+                os.environ.pop("LP_NUM_THREADS", None)
+            else:
+                os.environ["LP_NUM_THREADS"] = saved
         while any(proc.poll() is None for proc, _ in workers):
-            for proc, log in workers:
-                if proc.poll() not in (None, 0):
-                    raise TestbedError(f"a render worker failed: {_last_error(log)}")
-            if bar is not None and sum(done) > shown:
-                bar.update(sum(done) - shown)
-                shown = sum(done)
-            time.sleep(0.2)
-        for proc, log in workers:
-            if proc.returncode != 0:
-                raise TestbedError(f"a render worker failed: {_last_error(log)}")
-        for r in readers:
-            r.join()
-        if bar is not None and sum(done) > shown:
-            bar.update(sum(done) - shown)
+            report()
+            time.sleep(0.1)
+        report()
     finally:
         for proc, _ in workers:
             if proc.poll() is None:
