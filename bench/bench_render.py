@@ -14,6 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from controllers.registry import make_controller  # noqa: E402
@@ -23,24 +25,36 @@ from testbed.scenarios import get_scenario  # noqa: E402
 from testbed.video import available_cores  # noqa: E402
 
 
+REPEATS = 3
+
+
 def main() -> None:
     scenario = get_scenario("race1")
-    t0 = time.perf_counter()
-    result = run_scenario(scenario, make_controller("tightly-coupled", scenario))
-    sim = time.perf_counter() - t0
     spec = VideoSpec(width=640, height=480, fps=30)
+    counts = sorted({1, available_cores()})
+    sims, renders = [], {w: [] for w in counts}
+    # Interleaved repeats: this machine's speed drifts by tens of percent between minutes, so
+    # each ratio is taken within one repeat and the median of the repeats is reported.
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        result = run_scenario(scenario, make_controller("tightly-coupled", scenario))
+        sims.append(time.perf_counter() - t0)
+        for workers in counts:
+            with tempfile.TemporaryDirectory() as tmp:
+                t1 = time.perf_counter()
+                render_quadrotor_run(result, scenario, Path(tmp) / "race1.mp4", spec, workers=workers)
+                renders[workers].append(time.perf_counter() - t1)
     frames = int(round(result.duration * spec.fps))
+    sim = float(np.median(sims))
     print(f"MUJOCO_GL={os.environ['MUJOCO_GL']}, RACE1 {result.duration:.2f} s of flight, tightly-coupled, "
-          f"{available_cores()} cores")
-    print(f"simulation: {sim:6.2f} s  = {sim / result.duration:6.3f} s per second of flight "
-          f"(real-time factor {result.duration / sim:.2f})")
-    for workers in sorted({1, available_cores()}):
-        with tempfile.TemporaryDirectory() as tmp:
-            t1 = time.perf_counter()
-            render_quadrotor_run(result, scenario, Path(tmp) / "race1.mp4", spec, workers=workers)
-            render = time.perf_counter() - t1
+          f"{available_cores()} cores, median of {REPEATS} interleaved repeats")
+    print(f"simulation: {sim:6.2f} s = {sim / result.duration:6.3f} s per second of flight "
+          f"(real-time factor {result.duration / sim:.2f}; repeats {', '.join(f'{v:.2f}' for v in sims)} s)")
+    for workers in counts:
+        render = float(np.median(renders[workers]))
+        ratio = float(np.median(np.array(renders[workers]) / np.array(sims)))
         print(f"render, {workers} process(es): {render:6.2f} s = {1e3 * render / frames:5.1f} ms per frame "
-              f"({frames} frames at 640x480); render / simulation = {render / sim:.2f} "
+              f"({frames} frames at 640x480); render / simulation = {ratio:.2f} "
               f"(a 20 s run at 30 fps: render {20 * spec.fps * render / frames:.1f} s "
               f"vs simulation {20 * sim / result.duration:.1f} s)")
 

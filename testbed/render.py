@@ -90,9 +90,12 @@ def _add_polyline(scene, points: np.ndarray, rgba, width: float) -> None:
 
 def _add_segments(scene, starts: np.ndarray, ends: np.ndarray, rgba, width: float) -> None:
     """Line segments ``starts[i]`` -> ``ends[i]`` (n, 3) [m]; ``width`` in pixels. Lines cost
-    ~100x less than capsules in software GL; degenerate segments are skipped."""
+    ~100x less than capsules in software GL, but each is still a draw call (~15 µs in llvmpipe),
+    so degenerate segments and those wholly behind the scene's camera are skipped."""
     import mujoco
-    keep = np.linalg.norm(ends - starts, axis=1) > 1e-6
+    eye, forward = np.array(scene.camera[0].pos), np.array(scene.camera[0].forward)
+    ahead = np.maximum((starts - eye) @ forward, (ends - eye) @ forward) > 0.0
+    keep = ahead & (np.linalg.norm(ends - starts, axis=1) > 1e-6)
     starts, ends = starts[keep], ends[keep]
     room = scene.maxgeom - scene.ngeom
     color = np.asarray(rgba, dtype=np.float32)
@@ -115,20 +118,25 @@ def _font(size: int):
 
 
 def _overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """White ``lines`` on a translucent black box in the top-left corner of ``frame`` (h, w, 3),
+    drawn in place. Only the box's pixels go through PIL (the whole frame cost ~4 ms)."""
     from PIL import Image, ImageDraw
-    img = Image.fromarray(frame)
-    draw = ImageDraw.Draw(img, "RGBA")
     font = _font(max(12, frame.shape[0] // 32))
-    pad = 6
-    boxes = [draw.textbbox((0, 0), line, font=font) for line in lines]
-    w = max(b[2] for b in boxes) + 2 * pad
-    h = sum(b[3] - b[1] + 4 for b in boxes) + 2 * pad
-    draw.rectangle([4, 4, 4 + w, 4 + h], fill=(0, 0, 0, 140))
-    y = 4 + pad
+    pad, x0, y0 = 6, 4, 4
+    boxes = [font.getbbox(line) for line in lines]
+    w = min(max(b[2] for b in boxes) + 2 * pad, frame.shape[1] - x0)
+    h = min(sum(b[3] - b[1] + 4 for b in boxes) + 2 * pad, frame.shape[0] - y0)
+    region = frame[y0:y0 + h, x0:x0 + w]
+    img = Image.fromarray(region)
+    draw = ImageDraw.Draw(img, "RGBA")
+    draw.rectangle([0, 0, w, h], fill=(0, 0, 0, 140))
+    y = pad
     for line, box in zip(lines, boxes):
-        draw.text((4 + pad, y), line, fill=(255, 255, 255, 255), font=font)
+        draw.text((pad, y), line, fill=(255, 255, 255, 255), font=font)
         y += box[3] - box[1] + 4
-    return np.asarray(img)
+    frame = frame if frame.flags.writeable else frame.copy()
+    frame[y0:y0 + h, x0:x0 + w] = np.asarray(img)
+    return frame
 
 
 def frame_times(duration: float, fps: int) -> np.ndarray:
@@ -215,7 +223,7 @@ class QuadrotorFrames(_PuppetFrames):
         scene = self._renderer.scene
         self._renderer.update_scene(self._puppet.data, self._camera)
         _add_segments(scene, *self.grid, (0.55, 0.6, 0.66, 1.0), 1.0)
-        _add_polyline(scene, self.ref_path, (0.1, 0.8, 0.2, 0.8), 2.0)
+        _add_polyline(scene, self.ref_path, (0.1, 0.8, 0.2, 1.0), 2.0)  # opaque: no sorted pass
         stride = max(1, int(round(0.05 / self.dt_log)))  # a trail point every 50 ms
         k0 = max(0, k - int(self.spec.trail_seconds / self.dt_log))
         _add_polyline(scene, np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]]), (0.15, 0.45, 1.0, 1.0), 3.0)

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy import signal
 
 from testbed.core import Measurement, TestbedError
 
@@ -95,6 +94,7 @@ class ButterworthFilter:
         if not 0 < cutoff_hz < sample_rate_hz / 2:
             raise TestbedError(f"filter cut-off {cutoff_hz:g} Hz must lie in (0, {sample_rate_hz / 2:g}) Hz "
                                f"(below Nyquist of the {sample_rate_hz:g} Hz measurement rate)")
+        from scipy import signal  # here, not at import: scipy.signal costs ~0.5 s to import
         self.sos = signal.butter(order, cutoff_hz, btype="low", fs=sample_rate_hz, output="sos")
         self._zi_unit = signal.sosfilt_zi(self.sos)  # (n_sections, 2) for a unit step
         self._state: np.ndarray | None = None

@@ -117,7 +117,8 @@ def _write_frames(source: FrameSource, start: int, stop: int, path: Path, fps: i
 def _render_segments(source: FrameSource, fps: int, bounds: list[tuple[int, int]], folder: Path, bar) -> list[Path]:
     """Draw ``bounds[1:]`` in worker processes and ``bounds[0]`` here meanwhile (this process
     has everything imported already); returns the segment files in order."""
-    gl_threads = str(max(1, available_cores() // len(bounds)))  # llvmpipe rasteriser threads each
+    # llvmpipe rasteriser threads per process (a user's LP_NUM_THREADS wins)
+    gl_threads = os.environ.get("LP_NUM_THREADS", str(max(1, available_cores() // len(bounds))))
     env = dict(os.environ, LP_NUM_THREADS=gl_threads)
     env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)  # import what the caller imports
     paths = [folder / f"segment{k:03d}.mp4" for k in range(len(bounds))]

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
 from testbed.disturbances import NO_WRENCH, Wrench
@@ -144,6 +143,7 @@ def integrate_high_accuracy(params: QuadrotorParams, features: QuadFeatures, x0:
     Returns the states at the step boundaries, shape (K + 1, n). Each interval is integrated
     separately so the zero-order hold's corners never fall inside a step.
     """
+    from scipy.integrate import solve_ivp  # here, not at import (~0.35 s)
     f = full_dynamics(params, features)
     xs = [np.asarray(x0, dtype=float)]
     for k, w in enumerate(np.asarray(commands, dtype=float)):

@@ -43,7 +43,6 @@ from typing import Callable
 import casadi as ca
 import mujoco
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from testbed.core import Command, ExitStatus, Measurement, SimulationEnded, TestbedError
 from testbed.plants import mujoco_callbacks
@@ -607,6 +606,7 @@ def simulate_reference(*, params: WingParams | str = "default",
         U, d1, d2 = cond.at(t)
         return np.asarray(f(x, command(t), [d1, d2], U)).reshape(-1)
 
+    from scipy.integrate import solve_ivp  # here, not at import (~0.35 s)
     t_eval = np.asarray(t_eval, dtype=float)
     sol = solve_ivp(rhs, (0.0, float(t_eval[-1])), np.asarray(x0, float), method="DOP853",
                     t_eval=t_eval, rtol=rtol, atol=atol)

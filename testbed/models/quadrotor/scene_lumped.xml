@@ -6,7 +6,7 @@
   <visual>
     <!-- Software GL (OSMesa) is ~10x faster without shadows and multisampling; an untextured
          floor drawn as one quad halves the frame time again (the renderer draws a line grid). -->
-    <quality shadowsize="0" offsamples="0" numquads="1"/>
+    <quality shadowsize="0" offsamples="0" numquads="1" numslices="12" numstacks="6"/>
     <global offwidth="1280" offheight="720"/>
     <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
   </visual>
