@@ -132,7 +132,22 @@ def summary_text(rows: list[dict], grid: StressGrid) -> str:
                          f"{float(r['metric:max_body_rate']):.1f} rad/s: {r['scenario']} m={_value(r, 'mass'):g} "
                          f"L={_value(r, 'cable_length'):g} k={_value(r, 'stiffness'):g} c={_value(r, 'damping'):g} "
                          f"-> {r['status']} {r['reason'][:80]}")
+    lines += ["", _paired_errors(rows, grid)]
     return "\n".join(lines) + "\n"
+
+
+def _paired_errors(rows: list[dict], grid: StressGrid) -> str:
+    """Mean position error of each controller over the cases that every controller finished
+    (the per-controller means above average over different sets of cases)."""
+    def case(r):
+        return (r["scenario"], *(r[k] for k in sorted(r) if k.startswith("param:")))
+    finished = {ctrl: {case(r): float(r["metric:avg_position_error"]) for r in rows
+                       if r["controller"] == ctrl and r["status"] == "finished"} for ctrl in grid.controller}
+    common = set.intersection(*(set(v) for v in finished.values())) if finished else set()
+    if not common:
+        return "No case was finished by every controller."
+    means = ", ".join(f"{ctrl} {np.mean([finished[ctrl][c] for c in common]):.3f} m" for ctrl in grid.controller)
+    return f"On the {len(common)} cases every controller finished, mean position error: {means}."
 
 
 _EVIDENCE = (("max_body_rate", "max|Ω| [rad/s]", "{:.1f}"), ("rotor_saturation_time", "rotor saturation [s]", "{:.2f}"),
@@ -149,7 +164,8 @@ def _failure_evidence(rows: list[dict]) -> list[str]:
     finished = [r for r in rows if r["status"] == "finished"]
     reasons: dict[str, int] = {}
     for r in failed:
-        why = re.sub(r"^.*?\bat t=[-+0-9.e]+ s:?\s*", "", r["reason"] or r["status"]).strip()
+        why = re.sub(r"^.*?\bat t=[-+0-9.e]+ s:?\s*", "", r["reason"] or r["status"])
+        why = re.sub(r"\s*\([^)]*\d[^)]*\)", "", why).strip()  # drop per-run numbers, e.g. "(z = -0.006 m)"
         reasons[f"{r['status']}: {why}"] = reasons.get(f"{r['status']}: {why}", 0) + 1
     out = ["  - failures: " + "; ".join(f"{why} ({n})" for why, n in sorted(reasons.items(), key=lambda kv: -kv[1]))]
 

@@ -46,3 +46,4 @@ def test_stress_summary_says_why_cases_fail():
     assert "failures: crashed: payload reached the floor (2)" in text
     assert "max|Ω| [rad/s] 17.0 vs 7.0" in text and "peak tension [N] 32.0 vs 13.0" in text
     assert "finished by mass: 0.3: 100%, 0.6: 0%" in text
+    assert "every controller finished, mean position error: tightly-coupled 0.200 m" in text
