@@ -53,6 +53,10 @@ class StressGrid:
         return out
 
 
+_AXIS_LABELS = {"mass": "payload mass [kg]", "cable_length": "cable length [m]", "stiffness": "cable stiffness [N/m]",
+                "damping": "cable damping [N s/m]", "hook_offset": "hook offset below the CoM [m]"}
+
+
 def _value(row: dict, axis: str):
     if axis == "track":
         return row["scenario"].replace("_slung_load", "")
@@ -94,8 +98,8 @@ def heatmaps(rows: list[dict], grid: StressGrid, path: Path, *, x: str = "mass",
                         ax.text(a, b, label, ha="center", va="center", fontsize=7)
             ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
             ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
-            ax.set_xlabel(f"payload {x} [kg]" if x == "mass" else x, fontsize=8)
-            ax.set_ylabel(f"{y} [m]" if y == "cable_length" else y, fontsize=8)
+            ax.set_xlabel(_AXIS_LABELS.get(x, x), fontsize=8)
+            ax.set_ylabel(_AXIS_LABELS.get(y, y), fontsize=8)
             ax.set_title(f"{ctrl} / {track}", fontsize=9)
     fig.colorbar(im, ax=axes, shrink=0.8, label="fraction flown to the end")
     fig.suptitle("Slung-load envelope\nshare of cases flown to the end, mean position error if finished",
