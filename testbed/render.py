@@ -242,11 +242,12 @@ def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = Vi
 
 
 def _floor_grid(points: np.ndarray, *, spacing: float = 2.0, margin: float = 6.0) -> list:
-    """2 m floor grid lines covering the flight area (lines are nearly free to draw)."""
+    """2 m floor grid lines covering the flight area, 1 cm above the floor (closer, they would
+    z-fight with it in the depth buffer tens of metres away)."""
     lo = np.floor(points[:, :2].min(axis=0) - margin)
     hi = np.ceil(points[:, :2].max(axis=0) + margin)
-    lines = [((x, lo[1], 0.001), (x, hi[1], 0.001)) for x in np.arange(lo[0], hi[0] + 1e-9, spacing)]
-    lines += [((lo[0], y, 0.001), (hi[0], y, 0.001)) for y in np.arange(lo[1], hi[1] + 1e-9, spacing)]
+    lines = [((x, lo[1], 0.01), (x, hi[1], 0.01)) for x in np.arange(lo[0], hi[0] + 1e-9, spacing)]
+    lines += [((lo[0], y, 0.01), (hi[0], y, 0.01)) for y in np.arange(lo[1], hi[1] + 1e-9, spacing)]
     return [(np.array(a), np.array(b)) for a, b in lines]
 
 

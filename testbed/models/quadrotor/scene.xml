@@ -5,9 +5,12 @@
   <statistic center="0 0 1" extent="2"/>
   <visual>
     <!-- Software GL (OSMesa) is ~10x faster without shadows and multisampling; an untextured
-         floor drawn as one quad halves the frame time again (the renderer draws a line grid). -->
+         floor halves the frame time again (the renderer draws a line grid), and a box floor
+         costs half what an infinite plane does (bench/bench_render.py, docs/FINDINGS.md F7).
+         12 slices for curved geoms look the same at video size and save ~1 ms a frame. -->
     <quality shadowsize="0" offsamples="0" numquads="1" numslices="12" numstacks="6"/>
     <global offwidth="1280" offheight="720"/>
+    <map zfar="500"/>  <!-- far clip 500 x extent = 1 km: the floor box reaches the horizon -->
     <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
   </visual>
   <asset>
@@ -16,6 +19,6 @@
   </asset>
   <worldbody>
     <light name="sun" pos="0 0 20" dir="0 0 -1" directional="true" castshadow="false"/>
-    <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="0" conaffinity="0"/>
+    <geom name="floor" type="box" pos="0 0 -0.05" size="1000 1000 0.05" material="floor" contype="0" conaffinity="0"/>
   </worldbody>
 </mujoco>
