@@ -33,6 +33,7 @@ from typing import Any, Iterable, Mapping, Protocol, Sequence
 import numpy as np
 
 from testbed.core import TestbedError
+from testbed.progress import with_progress
 
 logger = logging.getLogger(__name__)
 
@@ -134,13 +135,14 @@ class CertificateReport:
         return None
 
 
-def certify(problem: ValueFunction, samples: Iterable[Any], *, system: str = "system") -> CertificateReport:
+def certify(problem: ValueFunction, samples: Iterable[Any], *, system: str = "system",
+            progress: bool = False) -> CertificateReport:
     """γ_k = sup over ``samples`` of V_k^0 / l* for k in ``problem.horizons``, then α_N (9)."""
     horizons = tuple(sorted(problem.horizons))
     if not horizons or horizons[0] != 2 or list(horizons) != list(range(2, horizons[-1] + 1)):
         raise TestbedError(f"the certificate needs horizons 2..N without gaps, got {horizons}")
     rows, skipped, failed = [], 0, 0
-    for sample in samples:
+    for sample in with_progress(samples, f"{system} certificate", unit="state", enabled=progress):
         l_star = float(problem.stage_min(sample))
         if not l_star >= L_STAR_MIN:
             skipped += 1

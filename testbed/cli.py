@@ -80,10 +80,12 @@ def _cmd_fidelity(args) -> int:
     t0 = time.perf_counter()
     if args.plant == "quadrotor":
         from testbed.fidelity import run_quadrotor_fidelity
-        report = run_quadrotor_fidelity(out, **({} if args.duration is None else {"duration": args.duration}))
+        report = run_quadrotor_fidelity(out, progress=True,
+                                        **({} if args.duration is None else {"duration": args.duration}))
     else:
         from testbed.fidelity_wing import run_wing_fidelity
-        report = run_wing_fidelity(out, **({} if args.duration is None else {"duration": args.duration}))
+        report = run_wing_fidelity(out, progress=True,
+                                   **({} if args.duration is None else {"duration": args.duration}))
     print(report.read_text())
     print(f"wrote {report} in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -27,6 +27,7 @@ from testbed.plants.quadrotor_analytic import AnalyticQuadrotor, integrate_high_
 from testbed.plants.quadrotor_mjcf import QuadrotorModelConfig
 from testbed.plants.quadrotor_model import QuadFeatures, hover_state
 from testbed.plants.quadrotor_params import QuadrotorParams
+from testbed.progress import with_progress
 from testbed.provenance import provenance
 
 log = logging.getLogger(__name__)
@@ -177,16 +178,16 @@ def run_comparison(comp: Comparison, sequence: str, *, params: QuadrotorParams, 
 
 def run_quadrotor_fidelity(out_dir: Path, *, params: QuadrotorParams = QuadrotorParams(),
                            duration: float = 2.0, sequences: tuple[str, ...] = tuple(SEQUENCES),
-                           exact: bool = True) -> Path:
+                           exact: bool = True, progress: bool = False) -> Path:
     """Run every comparison on every sequence; write ``report.md`` and PNGs; return the report."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs: list[SequenceRun] = []
-    for comp in comparisons():
-        for seq in sequences:
-            log.info("fidelity %s / %s", comp.name, seq)
-            runs.append(run_comparison(comp, seq, params=params, duration=duration,
-                                       with_exact=exact and comp.name == "lumped"))
+    cases = [(comp, seq) for comp in comparisons() for seq in sequences]
+    for comp, seq in with_progress(cases, "fidelity", unit="run", enabled=progress):
+        log.info("fidelity %s / %s", comp.name, seq)
+        runs.append(run_comparison(comp, seq, params=params, duration=duration,
+                                   with_exact=exact and comp.name == "lumped"))
     figures = _plot(runs, out_dir)
     report = out_dir / "report.md"
     report.write_text(_markdown(runs, figures, duration))

@@ -28,6 +28,7 @@ from testbed.plants import wing_model
 from testbed.plants.wing import (INITIAL_STATE, AnalyticWingPlant, MujocoWingPlant, WingFeatures,
                                  simulate_reference)
 from testbed.plants.wing_params import WingParams, wing_params
+from testbed.progress import with_progress
 
 log = logging.getLogger(__name__)
 
@@ -239,7 +240,7 @@ def _plot_flap_case(reference: Trajectory, runs: dict[str, Trajectory], U: float
 def run_wing_fidelity(out_dir: Path = DEFAULT_OUT_DIR, *, params: WingParams | str = "default",
                       speeds: Sequence[float] = DEFAULT_SPEEDS, duration: float = 10.0,
                       lco_window: float = 3.0, flap_case_speed: float = 8.0,
-                      flap_case_duration: float = 3.0) -> Path:
+                      flap_case_duration: float = 3.0, progress: bool = False) -> Path:
     """Run the wing fidelity comparison and write ``report.md`` + PNGs under ``out_dir``.
 
     Returns the report's path. ``speeds`` [m/s]; ``duration`` of each free-response run [s];
@@ -268,7 +269,7 @@ def run_wing_fidelity(out_dir: Path = DEFAULT_OUT_DIR, *, params: WingParams | s
     cases: list[_SpeedCase] = []
     plants = {name: MujocoWingPlant(params=p, features=f) for name, f in CONFIGS.items()}
     try:
-        for U in speeds:
+        for U in with_progress(speeds, "wing fidelity", unit="speed", enabled=progress):
             log.info("wing fidelity: U = %g m/s", U)
             ref_x = simulate_reference(params=p, conditions=U, t_eval=t_grid, rtol=1e-10, atol=1e-12)
             reference = Trajectory(t_grid, ref_x)

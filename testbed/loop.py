@@ -17,6 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from testbed.core import Command, ExitStatus, Measurement, Plant, SimulationEnded, TestbedError
+from testbed.progress import progress_bar
 from testbed.provenance import provenance
 from testbed.results import RunResult
 from testbed.sensors import SensorSuite, steps_of_duration, steps_per_period
@@ -181,8 +182,4 @@ def simulate(plant: Plant, sensors: SensorSuite, controller, reference: object, 
 
 
 def _progress_bar(n_steps: int, spec: RunSpec, controller):
-    try:
-        from tqdm import tqdm
-    except ImportError:  # progress is a nicety, never a failure
-        return None
-    return tqdm(total=n_steps, desc=f"{spec.scenario} / {controller.name}", unit="step", leave=False)
+    return progress_bar(n_steps, f"{spec.scenario} / {controller.name}", unit="step")

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from testbed.core import ExitStatus, TestbedError
+from testbed.progress import progress_bar
 from testbed.provenance import provenance
 from testbed.results import RunResult
 
@@ -282,10 +283,4 @@ def _run_ray(todo, store, address, bar, callback) -> None:
 
 
 def _bar(total: int, initial: int, name: str, enabled: bool):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, initial=initial, desc=name, unit="run")
+    return progress_bar(total, name, unit="run", enabled=enabled, initial=initial, leave=True)

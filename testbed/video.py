@@ -24,6 +24,7 @@ from typing import Protocol
 import numpy as np
 
 from testbed.core import TestbedError
+from testbed.progress import progress_bar
 
 MIN_SECONDS_PER_SEGMENT = 2.0  # shorter segments cost more in process start-up than they save
 
@@ -77,7 +78,7 @@ def write_video(source: FrameSource, out: Path, fps: int, *, workers: int | None
     """Render every frame of ``source`` to ``out`` (.mp4), on ``segment_count`` processes.
     ``out`` appears only when the whole video is written."""
     segments = segment_count(source.n_frames, fps, workers)
-    bar = _bar(source.n_frames, "render", progress)
+    bar = progress_bar(source.n_frames, "render", unit="frame", enabled=progress)
     try:
         with tempfile.TemporaryDirectory(dir=out.parent, prefix=".render-") as tmp:
             staged = Path(tmp) / "video.mp4"
@@ -203,16 +204,6 @@ def _concatenate(parts: list[Path], out: Path) -> None:
     run = subprocess.run(cmd, capture_output=True, text=True)
     if run.returncode != 0:
         raise TestbedError(f"joining the video segments failed: {run.stderr.strip()[-500:]}")
-
-
-def _bar(total: int, desc: str, enabled: bool):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, desc=desc, unit="frame", leave=False)
 
 
 if __name__ == "__main__":

@@ -91,7 +91,7 @@ def _run(name: str, kind: str, *, features: WingFeatures | None = None, residue_
     if features is not None:
         scenario = scenario.with_(features=features)
     controller = OpenLoop() if kind == "open-loop" else _controller(kind, scenario, residue_bound=residue_bound)
-    result = run_scenario(scenario, controller, plant=plant)
+    result = run_scenario(scenario, controller, plant=plant, progress=True)
     if not result.finished:
         log.warning("%s / %s ended early: %s", name, kind, result.reason.splitlines()[0])
     return result
@@ -339,7 +339,7 @@ def run_stability(system: str, out_dir: Path = DEFAULT_OUT_DIR) -> Path:
         from testbed.plants.wing_params import wing_params
         times, samples = _wing_samples()
         vf = WingValueFunction(wing_params(), freestream=12.0)
-        report = certify(vf, samples, system="wing")
+        report = certify(vf, samples, system="wing", progress=True)
         source = (f"{len(samples)} states every 50 ms of `wing-nmpc` on `wing_lco_12` (analytic plant, the nominal "
                   "model), V_k^0 by Ipopt on k stages of 50 ms")
         kept = times[[i for i, x in enumerate(samples) if vf.stage_min(x) >= L_STAR_MIN]]
@@ -352,7 +352,7 @@ def run_stability(system: str, out_dir: Path = DEFAULT_OUT_DIR) -> Path:
         from testbed.plants.quadrotor_params import QuadrotorParams
         samples, labels = _quadrotor_samples()
         vf = QuadrotorValueFunction(QuadrotorParams())
-        report = certify(vf, samples, system="quadrotor")
+        report = certify(vf, samples, system="quadrotor", progress=True)
         source = (f"{len(samples)} states every 0.1 s of `nmpc` on hover_offset and ellipse_h_n1_v5_a10 (5 s each, "
                   "analytic plant; both start at rest, the ellipse's reference at 5 m/s), V_k^0 by Ipopt on k "
                   "stages of 50 ms, terminal weight 0")
