@@ -195,9 +195,8 @@ def run_quadrotor_fidelity(out_dir: Path, *, params: QuadrotorParams = Quadrotor
 
 
 def _plot(runs: list[SequenceRun], out_dir: Path) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from testbed.plots import pyplot
+    plt = pyplot()
 
     paths = []
     for comp in comparisons():

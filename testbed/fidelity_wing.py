@@ -246,8 +246,8 @@ def run_wing_fidelity(out_dir: Path = DEFAULT_OUT_DIR, *, params: WingParams | s
     Returns the report's path. ``speeds`` [m/s]; ``duration`` of each free-response run [s];
     LCO metrics over the last ``lco_window`` seconds.
     """
-    import matplotlib
-    matplotlib.use("Agg")
+    from testbed.plots import pyplot
+    pyplot()  # the file-only backend before the figure helpers import pyplot
     p = wing_params(params) if isinstance(params, str) else params
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -128,9 +128,8 @@ def _table8_markdown(rows: list[dict], n_items: int) -> str:
 
 
 def _race_figure(table: str, rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from testbed.plots import pyplot
+    plt = pyplot()
     thesis = TABLE6 if table == "table6" else TABLE7
     scen = list(thesis)
     ctrls = (OURS, SOTA, *EXTRA)

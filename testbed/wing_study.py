@@ -422,9 +422,8 @@ def _wing_stability_notes(report, times: np.ndarray) -> list[str]:
 # --------------------------------------------------------------------------- figures
 def run_wing_figures(out_dir: Path = DEFAULT_OUT_DIR) -> Path:
     """Figs. 3-12 as PNGs in ``out_dir``; returns ``out_dir``."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from testbed.plots import pyplot
+    plt = pyplot()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     deg = math.degrees(1.0)

@@ -107,20 +107,12 @@ class Reference:
         t.setflags(write=False)
         object.__setattr__(self, "t", t)
         n = t.size
-        for name, width in _VECTOR_FIELDS.items():
+        shapes = {**{name: (n, width) for name, width in _VECTOR_FIELDS.items()},
+                  **{name: (n,) for name in _SCALAR_FIELDS}}
+        for name, shape in shapes.items():
             arr = np.array(getattr(self, name), dtype=float)
-            if arr.shape != (n, width):
-                raise TestbedError(f"Reference {self.name!r}: {name} has shape {arr.shape}, "
-                                   f"expected ({n}, {width})")
-            if not np.all(np.isfinite(arr)):
-                raise TestbedError(f"Reference {self.name!r}: {name} has non-finite values")
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        for name in _SCALAR_FIELDS:
-            arr = np.array(getattr(self, name), dtype=float)
-            if arr.shape != (n,):
-                raise TestbedError(f"Reference {self.name!r}: {name} has shape {arr.shape}, "
-                                   f"expected ({n},)")
+            if arr.shape != shape:
+                raise TestbedError(f"Reference {self.name!r}: {name} has shape {arr.shape}, expected {shape}")
             if not np.all(np.isfinite(arr)):
                 raise TestbedError(f"Reference {self.name!r}: {name} has non-finite values")
             arr.setflags(write=False)
