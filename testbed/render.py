@@ -144,14 +144,6 @@ def frame_times(duration: float, fps: int) -> np.ndarray:
     return np.arange(int(round(duration * fps))) / fps
 
 
-
-
-def _log_indices(t_log: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """For each video time, the logged sample nearest to it."""
-    dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
-    return np.minimum(np.round(times / dt_log).astype(int), max(len(t_log) - 1, 0))
-
-
 class _PuppetFrames:
     """Frames of a logged run replayed into a MuJoCo puppet: one frame per video time, the
     logged sample nearest to it. Subclasses build the puppet in ``open`` and draw in ``draw``."""
@@ -159,10 +151,11 @@ class _PuppetFrames:
     def __init__(self, result, spec: VideoSpec) -> None:
         self.result, self.spec = result, spec
         t_log = result.series["time"]
-        self.times = frame_times(float(t_log[-1]) if len(t_log) else 0.0, spec.fps)
+        self.duration = float(t_log[-1]) if len(t_log) else 0.0  # [s]
+        self.dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0  # [s]
+        self.times = frame_times(self.duration, spec.fps)
         self.n_frames = len(self.times)
-        self.k = _log_indices(t_log, self.times)
-        self.dt_log = float(t_log[1] - t_log[0]) if len(t_log) > 1 else 1.0
+        self.k = np.minimum(np.round(self.times / self.dt_log).astype(int), max(len(t_log) - 1, 0))
         self._puppet = self._renderer = None
 
     def _open_puppet(self, puppet) -> None:
@@ -195,12 +188,13 @@ class QuadrotorFrames(_PuppetFrames):
         self.scenario = scenario
         self.reference = reference if reference is not None else scenario.reference()
         states = result.series["state"]
-        dur = float(self.times[-1]) if self.n_frames else 0.0
+        dur = self.duration
         ref_t = np.linspace(0.0, min(getattr(self.reference, "duration", dur), max(dur, 1e-3)), 150)
         self.ref_path = np.array([self.reference.sample(float(t)).position for t in ref_t])
-        grid = _floor_grid(np.vstack([self.ref_path, states[:, 0:3]]))
-        self.grid = (np.array([a for a, _ in grid]), np.array([b for _, b in grid]))
+        self.grid = _floor_grid(np.vstack([self.ref_path, states[:, 0:3]]))
         self.headings = _chase_headings(states[self.k, 3:5]) if spec.camera == "chase" else None
+        self.trail_stride = max(1, int(round(0.05 / self.dt_log)))  # a trail point every 50 ms
+        self.trail_samples = int(spec.trail_seconds / self.dt_log)
         self._camera = None
 
     def open(self) -> None:
@@ -218,15 +212,14 @@ class QuadrotorFrames(_PuppetFrames):
         x = states[k]
         self._puppet.set_state(x, time=t)
         if self.headings is not None:
-            self._camera.lookat[:] = x[0:3]
-            self._camera.azimuth = self.headings[i]
+            _aim_chase(self._camera, x, self.headings[i])
         scene = self._renderer.scene
         self._renderer.update_scene(self._puppet.data, self._camera)
         _add_segments(scene, *self.grid, (0.55, 0.6, 0.66, 1.0), 1.0)
         _add_polyline(scene, self.ref_path, (0.1, 0.8, 0.2, 1.0), 2.0)  # opaque: no sorted pass
-        stride = max(1, int(round(0.05 / self.dt_log)))  # a trail point every 50 ms
-        k0 = max(0, k - int(self.spec.trail_seconds / self.dt_log))
-        _add_polyline(scene, np.vstack([states[k0:k:stride, 0:3], states[k:k + 1, 0:3]]), (0.15, 0.45, 1.0, 1.0), 3.0)
+        k0 = max(0, k - self.trail_samples)
+        trail = np.vstack([states[k0:k:self.trail_stride, 0:3], states[k:k + 1, 0:3]])
+        _add_polyline(scene, trail, (0.15, 0.45, 1.0, 1.0), 3.0)
         err = np.linalg.norm(x[0:3] - self.reference.sample(t).position) if self.spec.overlay else 0.0
         return self._finish(i, [f"speed {np.linalg.norm(x[3:6]):5.2f} m/s", f"position error {err:6.3f} m"])
 
@@ -241,14 +234,14 @@ def render_quadrotor_run(result, scenario, out: str | Path, spec: VideoSpec = Vi
                        workers=workers, progress=progress)
 
 
-def _floor_grid(points: np.ndarray, *, spacing: float = 2.0, margin: float = 6.0) -> list:
-    """2 m floor grid lines covering the flight area, 1 cm above the floor (closer, they would
-    z-fight with it in the depth buffer tens of metres away)."""
+def _floor_grid(points: np.ndarray, *, spacing: float = 2.0, margin: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
+    """2 m floor grid lines covering the flight area as (starts, ends) (n, 3) [m], 1 cm above
+    the floor (closer, they would z-fight with it in the depth buffer tens of metres away)."""
     lo = np.floor(points[:, :2].min(axis=0) - margin)
     hi = np.ceil(points[:, :2].max(axis=0) + margin)
     lines = [((x, lo[1], 0.01), (x, hi[1], 0.01)) for x in np.arange(lo[0], hi[0] + 1e-9, spacing)]
     lines += [((lo[0], y, 0.01), (hi[0], y, 0.01)) for y in np.arange(lo[1], hi[1] + 1e-9, spacing)]
-    return [(np.array(a), np.array(b)) for a, b in lines]
+    return np.array([a for a, _ in lines]), np.array([b for _, b in lines])
 
 
 def _setup_quad_camera(camera, kind: str, ref_path: np.ndarray, states: np.ndarray) -> None:
@@ -283,12 +276,10 @@ def _chase_headings(velocities: np.ndarray) -> np.ndarray:
     return out
 
 
-def _chase(camera, x: np.ndarray, heading: float | None) -> float:
-    """Aim ``camera`` behind the vehicle at state ``x``; returns the new heading [deg]."""
-    heading = _next_heading(x[3:5], heading)
+def _aim_chase(camera, x: np.ndarray, heading: float) -> None:
+    """Look at the vehicle at state ``x`` from the chase azimuth ``heading`` [deg]."""
     camera.lookat[:] = x[0:3]
     camera.azimuth = heading
-    return heading
 
 
 def iter_frames(path: str | Path) -> Iterator[np.ndarray]:

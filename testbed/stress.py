@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,9 +71,8 @@ def _value(row: dict, axis: str):
 
 def heatmaps(rows: list[dict], grid: StressGrid, path: Path, *, x: str = "mass", y: str = "cable_length") -> Path:
     """One panel per controller x track: fraction of cases finished over the other axes."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from testbed.plots import pyplot
+    plt = pyplot()
 
     xs, ys = list(getattr(grid, x)), list(getattr(grid, y))
     fig, axes = plt.subplots(len(grid.controller), len(grid.track), squeeze=False, layout="constrained",
@@ -147,7 +147,7 @@ def _paired_errors(rows: list[dict], grid: StressGrid) -> str:
         return (r["scenario"], *(r[k] for k in sorted(r) if k.startswith("param:")))
     finished = {ctrl: {case(r): float(r["metric:avg_position_error"]) for r in rows
                        if r["controller"] == ctrl and r["status"] == "finished"} for ctrl in grid.controller}
-    common = set.intersection(*(set(v) for v in finished.values())) if finished else set()
+    common = set.intersection(*(set(v) for v in finished.values()))
     if not common:
         return "No case was finished by every controller."
     means = ", ".join(f"{ctrl} {np.mean([finished[ctrl][c] for c in common]):.3f} m" for ctrl in grid.controller)
@@ -166,12 +166,12 @@ def _failure_evidence(rows: list[dict]) -> list[str]:
     if not failed:
         return []
     finished = [r for r in rows if r["status"] == "finished"]
-    reasons: dict[str, int] = {}
-    for r in failed:
-        why = re.sub(r"^.*?\bat t=[-+0-9.e]+ s:?\s*", "", r["reason"] or r["status"])
-        why = re.sub(r"\s*\([^)]*\d[^)]*\)", "", why).strip()  # drop per-run numbers, e.g. "(z = -0.006 m)"
-        reasons[f"{r['status']}: {why}"] = reasons.get(f"{r['status']}: {why}", 0) + 1
-    out = ["  - failures: " + "; ".join(f"{why} ({n})" for why, n in sorted(reasons.items(), key=lambda kv: -kv[1]))]
+    def why(r):
+        text = re.sub(r"^.*?\bat t=[-+0-9.e]+ s:?\s*", "", r["reason"] or r["status"])
+        text = re.sub(r"\s*\([^)]*\d[^)]*\)", "", text).strip()  # drop per-run numbers, e.g. "(z = -0.006 m)"
+        return f"{r['status']}: {text}"
+    reasons = Counter(why(r) for r in failed)
+    out = ["  - failures: " + "; ".join(f"{text} ({n})" for text, n in reasons.most_common())]
 
     def median(sel, key):
         values = [float(r[f"metric:{key}"]) for r in sel if r.get(f"metric:{key}") not in (None, "", "nan")]

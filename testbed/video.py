@@ -151,15 +151,13 @@ def _render_segments(source: FrameSource, fps: int, bounds: list[tuple[int, int]
                                         stderr=err, stdin=subprocess.DEVNULL, env=env)
             workers.append((proc, log))
             threading.Thread(target=_count_lines, args=(proc.stdout, done, k), daemon=True).start()
-        saved = os.environ.get("LP_NUM_THREADS")
+        ours = "LP_NUM_THREADS" not in os.environ
         os.environ["LP_NUM_THREADS"] = gl_threads  # read when this process' GL context is made
         try:
             _write_frames(source, *bounds[0], paths[0], fps, tick)
         finally:
-            if saved is None:
-                os.environ.pop("LP_NUM_THREADS", None)
-            else:
-                os.environ["LP_NUM_THREADS"] = saved
+            if ours:
+                del os.environ["LP_NUM_THREADS"]
         while any(proc.poll() is None for proc, _ in workers):
             report()
             time.sleep(0.1)

@@ -37,7 +37,7 @@ def test_ten_second_run_writes_ten_times_fps_frames(tmp_path):
 
 def test_chase_camera_puts_the_vehicle_near_the_image_centre():
     from testbed.plants.quadrotor import MujocoQuadrotor
-    from testbed.render import _chase, _setup_quad_camera
+    from testbed.render import _aim_chase, _chase_headings, _setup_quad_camera
     plant = MujocoQuadrotor()
     try:
         x = plant.hover_state(position=(3.0, -2.0, 4.0))
@@ -45,7 +45,7 @@ def test_chase_camera_puts_the_vehicle_near_the_image_centre():
         plant.set_state(x)
         camera = mujoco.MjvCamera()
         _setup_quad_camera(camera, "chase", np.zeros((2, 3)), x[None, :])
-        _chase(camera, x, None)
+        _aim_chase(camera, x, _chase_headings(x[None, 3:5])[0])
         with make_renderer(plant.model, width=320, height=240) as r:
             r.update_scene(plant.data, camera)
             with_vehicle = r.render().astype(float)
