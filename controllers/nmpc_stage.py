@@ -5,6 +5,7 @@ with the elapsed-time warm start, and the plan's setpoint between solves."""
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
@@ -124,7 +125,8 @@ class NmpcStage:
         sol = self.solution
         s = min(max((t - self.t_solved) / self._dt, 0.0), 1.0)
         x = (1 - s) * sol.x_plan[0] + s * sol.x_plan[1]
-        quat = x[6:10] / np.linalg.norm(x[6:10])
+        q = x[6:10]
+        quat = q / math.sqrt(q.dot(q))  # = np.linalg.norm(q), without its dispatch
         return NmpcSetpoint(thrusts=sol.u_plan[0], rate=x[10:13], quat=quat)
 
     def info(self, sol: NMPCSolution) -> dict:

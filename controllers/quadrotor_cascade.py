@@ -234,14 +234,21 @@ class TightlyCoupledController(_IndiCascade):
     def __init__(self, params: QuadrotorParams = QuadrotorParams(), config: CascadeConfig = CascadeConfig()) -> None:
         super().__init__(params, config, TiltPrioritizedINDI(params, dt=config.indi_period, gains=config.gains))
         self.tightener = ConstraintTightener(params, config.tightening)
+        self._sets_info: dict = {}  # the last sets' info (none before the first solve)
 
     def reset(self, *, t0: float, measurement: Measurement, reference) -> None:
         super().reset(t0=t0, measurement=measurement, reference=reference)
         self.tightener.reset()
+        self._sets_info = {}
 
     def _nmpc_bounds(self) -> dict:
         sets = self.tightener.sets()
-        self._last_sets = sets
+        # what every INDI sample until the next solve reports of these sets (computed once here)
+        self._sets_info = {
+            "rate_bound_min": float(sets.rate.bound.min()),
+            "rate_floor_hit": float(sets.rate.floor_hit.any()),
+            "u_hi_tightened": sets.inputs.hi,
+        }
         if self.config.input_set == "nominal":
             return {"rate_bound": sets.rate.bound[1:]}
         lo, hi = np.full(4, sets.inputs.lo), np.full(4, sets.inputs.hi)
@@ -261,15 +268,7 @@ class TightlyCoupledController(_IndiCascade):
         """Record the residues (41)-(42) of the sample at t; -> their info and the current sets'."""
         self.tightener.update(t=t, torque_residue=tau_res, input_residue=u_res)
         info = {"tau_res": tau_res, "u_res": u_res}
-        sets = getattr(self, "_last_sets", None)
-        if sets is not None:
-            info.update(
-                {
-                    "rate_bound_min": float(sets.rate.bound.min()),
-                    "rate_floor_hit": float(np.any(sets.rate.floor_hit)),
-                    "u_hi_tightened": sets.inputs.hi,
-                }
-            )
+        info.update(self._sets_info)
         if triggered is not None:
             info["tilt_triggered"] = float(triggered)
         return info

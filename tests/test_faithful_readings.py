@@ -10,7 +10,7 @@ import pytest
 
 from controllers.cascade_config import CascadeConfig
 from controllers.nmpc import IpoptNMPC, NMPCConfig, QuadrotorNMPC
-from controllers.nmpc.base import shift_plan
+from controllers.nmpc.base import PlanShift, shift_plan
 from controllers.nmpc.problem import NO_TERMINAL_COST, STATE_WEIGHTS, Layout
 from controllers.nmpc_stage import _state_from
 from testbed.app.controller_registry import make_controller, split_spec
@@ -74,6 +74,33 @@ def test_fractional_shift_is_linear_interpolation_of_the_plan():
     one = layout.unpack(shift_plan(layout, w, 1.0))
     np.testing.assert_array_equal(one[0][:N], x[1:])  # the classic whole-stage shift
     np.testing.assert_array_equal(layout.unpack(shift_plan(layout, w, 0.0))[1], u)
+
+
+def _interpolated(v: np.ndarray, stages: float) -> np.ndarray:
+    """v (n, ...) at rows k + stages, linear, the last row held beyond the end (one variable)."""
+    n = len(v)
+    out = np.empty_like(v)
+    for k in range(n):
+        pos = min(k + stages, n - 1)
+        i0 = int(pos)
+        f = pos - i0
+        out[k] = (1 - f) * v[i0] + f * v[min(i0 + 1, n - 1)]
+    return out
+
+
+@pytest.mark.parametrize("stages", [0.0, 0.2, 0.2000000000000002, 0.7, 1.0, 1.5, 19.3, 20.0, 27.0])
+def test_plan_shift_equals_interpolating_each_variable_bit_for_bit(stages):
+    layout = Layout.build(N)
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(N + 1, 13))
+    u, s = rng.normal(size=(N, 4)), rng.normal(size=N)
+    xs, us, ss = layout.unpack(PlanShift(layout)(layout.pack(x, u, s), stages))
+    want_x = _interpolated(x, stages)
+    if stages != 1.0:  # the whole-stage shift copies; the fractional one renormalises the quaternions
+        want_x[:, 6:10] /= np.linalg.norm(want_x[:, 6:10], axis=1, keepdims=True)
+    np.testing.assert_array_equal(xs, want_x)
+    np.testing.assert_array_equal(us, _interpolated(u, stages))
+    np.testing.assert_array_equal(ss, _interpolated(s, stages))
 
 
 def test_elapsed_warm_start_changes_the_next_solve_only_through_the_guess():

@@ -85,6 +85,21 @@ def test_closed_loop_converges_to_hover_within_bounds(thrust_max):
         assert inputs.max() > thrust_max - 1e-3  # the bound was active
 
 
+def test_per_rotor_bounds_apply_to_every_stage_as_the_tiled_bounds_do():
+    """(4,) bounds are broadcast over the N stages (no copy per solve): the same QP, the same bits,
+    as passing them tiled (N, 4); and a wrong broadcast (stage 0 only) would leave the later
+    stages' thrusts free, which the active 2.6 N bound shows."""
+    lo, hi = np.zeros(4), np.full(4, 2.6)
+    x = HOVER + np.r_[0.6, -0.64, -0.48, np.zeros(10)]
+    per_rotor, tiled = QuadrotorNMPC(PARAMS), QuadrotorNMPC(PARAMS)
+    for _ in range(3):
+        a = per_rotor.solve(x, X_REF, U_REF, u_bounds=(lo, hi))
+        b = tiled.solve(x, X_REF, U_REF, u_bounds=(np.tile(lo, (N, 1)), np.tile(hi, (N, 1))))
+        np.testing.assert_array_equal(a.u_plan, b.u_plan)
+        np.testing.assert_array_equal(a.x_plan, b.x_plan)
+    assert a.u_plan.max() <= 2.6 + 1e-7 and a.u_plan[1:].max() > 2.6 - 1e-3  # active beyond stage 0
+
+
 def test_tightened_rate_bound_is_respected_by_the_rti_plan():
     nmpc = QuadrotorNMPC(PARAMS)
     x0 = tilted_spinning_state()

@@ -115,6 +115,8 @@ def test_quadrotor_nmpc_solves_with_the_bounds_tightened_from_that_steps_residue
         expected_rate = np.maximum(raw, 0.5 * RATE_MAX)
         shrink = min(u_sup, 0.5 * (1 - 0.6) * full_width)  # (46), the 60 % width floor
         np.testing.assert_allclose(rate, expected_rate, rtol=1e-12, atol=1e-12, err_msg=f"rate bound at t={t}")
+        # the box of every stage ((4,) bounds are broadcast over the stages into the QP)
+        u_lo, u_hi = np.broadcast_to(u_lo, (STAGES, 4)), np.broadcast_to(u_hi, (STAGES, 4))
         np.testing.assert_allclose(u_lo, np.full((STAGES, 4), p.thrust_min + shrink), atol=1e-12)
         np.testing.assert_allclose(u_hi, np.full((STAGES, 4), p.thrust_max - shrink), atol=1e-12)
         tightened_rate += bool(raw[0] < RATE_MAX - 0.01)

@@ -62,26 +62,55 @@ def shift_stages(v: np.ndarray, n: int, block: int) -> np.ndarray:
     return out
 
 
+class PlanShift:
+    """w later by ``stages`` stages (a fraction of a stage too): each of x_k (k = 0..N), u_k and
+    s_k is the plan interpolated linearly at k + ``stages``, holding the last value beyond the end
+    (quaternions renormalised). ``stages = 1`` is the classic shift x_k <- x_{k+1}.
+
+    The per-element stage, offset and last stage of ``w`` are computed once for the layout, so a
+    shift is a few vector operations on w (~5 µs where interpolating x, u and s one by one took
+    ~35 µs); element by element it is the same arithmetic, so the same bits.
+    """
+
+    def __init__(self, layout: Layout) -> None:
+        nz = NX + NU + 1
+        nw = layout.nw
+        stage, offset, last = np.empty(nw), np.empty(nw, dtype=int), np.empty(nw)
+        for idx, n_rows in ((layout.x, layout.steps + 1), (layout.u, layout.steps), (layout.s, layout.steps)):
+            rows = np.broadcast_to(np.arange(n_rows).reshape((-1,) + (1,) * (idx.ndim - 1)), idx.shape)
+            stage[idx], offset[idx], last[idx] = rows, idx - rows * nz, n_rows - 1
+        self._nz, self._stage, self._offset, self._last = nz, stage, offset, last
+        self._quat = layout.x[:, QUAT]
+        self._whole = (np.minimum(stage + 1, last).astype(int) * nz + offset).astype(int)
+        # (source indices and weights) per shift: a loop's elapsed times take a dozen float values
+        self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _weights_of(self, stages: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        weights = self._weights.get(stages)
+        if weights is None:
+            pos = np.minimum(self._stage + stages, self._last)
+            i0 = pos.astype(int)  # floor: pos >= 0
+            f = pos - i0
+            i1 = np.minimum(i0 + 1, self._last).astype(int)
+            weights = (i0 * self._nz + self._offset, 1 - f, i1 * self._nz + self._offset, f)
+            if len(self._weights) >= 64:  # bounded: elapsed times that never repeat cannot grow it
+                self._weights.clear()
+            self._weights[stages] = weights
+        return weights
+
+    def __call__(self, w: np.ndarray, stages: float = 1.0) -> np.ndarray:
+        if stages == 1.0:
+            return w[self._whole]
+        src0, g, src1, f = self._weights_of(stages)
+        out = g * w[src0] + f * w[src1]
+        q = out[self._quat]
+        out[self._quat] = q / np.linalg.norm(q, axis=1, keepdims=True)  # keep the quaternions unit
+        return out
+
+
 def shift_plan(layout: Layout, w: np.ndarray, stages: float = 1.0) -> np.ndarray:
-    """w ``stages`` stages later (a fraction of a stage too): each of x_k (k = 0..N), u_k and s_k
-    is the plan interpolated linearly at k + ``stages``, holding the last value beyond the end
-    (quaternions renormalised). ``stages = 1`` is the classic shift x_k <- x_{k+1}."""
-    x, u, s = layout.unpack(w)
-    if stages == 1.0:
-        return layout.pack(np.vstack([x[1:], x[-1:]]), np.vstack([u[1:], u[-1:]]), np.r_[s[1:], s[-1:]])
-
-    def at(v: np.ndarray) -> np.ndarray:
-        n = len(v)
-        pos = np.minimum(np.arange(n) + stages, n - 1)
-        i0 = pos.astype(int)  # floor: pos >= 0
-        f = pos - i0
-        if v.ndim > 1:
-            f = f[:, None]
-        return (1 - f) * v[i0] + f * v[np.minimum(i0 + 1, n - 1)]
-
-    xs = at(x)
-    xs[:, QUAT] /= np.linalg.norm(xs[:, QUAT], axis=1, keepdims=True)  # keep the quaternions unit
-    return layout.pack(xs, at(u), at(s))
+    """w ``stages`` stages later (:class:`PlanShift`; build one to shift many times)."""
+    return PlanShift(layout)(w, stages)
 
 
 class WarmStartSolver(ABC):  # noqa: B024 (abstract by intent: the subclasses define the solve)
@@ -151,6 +180,7 @@ class NMPCSolverBase(WarmStartSolver):
 
     def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
         super().__init__(params, config, Layout.build(config.steps))
+        self._shift = PlanShift(self.layout)
         n = config.steps
         lo, hi = config.thrust_bounds(params)
         self._u_lo = np.full((n, NU), lo)
@@ -175,13 +205,13 @@ class NMPCSolverBase(WarmStartSolver):
         x0, x_ref, u_ref, rate, u_lo, u_hi = self._check(x0, x_ref, u_ref, rate_bound, u_bounds)
         stages = 1.0 if elapsed is None else float(elapsed) / self.config.dt
         shifted = None if self._w is None else self._shifted(stages)
-        if not np.all(np.isfinite(x0)):
+        if not np.isfinite(x0).all():
             return self._fallback("invalid_state", shifted, x0, u_lo, u_hi, start, "x0 is not finite")
         guess = shifted
         if guess is None:
             guess = self.layout.pack(np.tile(x0, (self.steps + 1, 1)), np.clip(u_ref, u_lo, u_hi), np.zeros(self.steps))
         w, iterations, ok, detail = self._attempt(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
-        if not ok or not np.all(np.isfinite(w)):
+        if not ok or not np.isfinite(w).all():
             return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start, detail or "non-finite solution")
         self._w = w
         self._count_success()
@@ -214,7 +244,7 @@ class NMPCSolverBase(WarmStartSolver):
 
     # --- helpers ---------------------------------------------------------------------------
     def _shifted(self, stages: float = 1.0) -> np.ndarray:
-        return shift_plan(self.layout, self._w, stages)
+        return self._shift(self._w, stages)
 
     def _fallback(
         self,
@@ -234,7 +264,8 @@ class NMPCSolverBase(WarmStartSolver):
             status, taken = "fallback_shifted", "shifted previous plan"
             max_slack = float(max(slack.max(), 0.0))
         else:
-            hover = np.clip(np.full(NU, self.params.hover_thrust), u_lo[0], u_hi[0])
+            lo, hi = np.broadcast_to(u_lo, (n, NU))[0], np.broadcast_to(u_hi, (n, NU))[0]
+            hover = np.clip(np.full(NU, self.params.hover_thrust), lo, hi)
             x_plan = np.tile(x0, (n + 1, 1))
             u_plan = np.tile(hover, (n, 1))
             status, taken, max_slack = "fallback_hover", "hover thrust", 0.0
@@ -252,6 +283,9 @@ class NMPCSolverBase(WarmStartSolver):
         )
 
     def _check(self, x0, x_ref, u_ref, rate_bound, u_bounds):
+        """The inputs as float arrays, checked (:class:`TestbedError` names the bad one). The rate
+        bound comes back (N,); u_lo and u_hi (N, 4), or (4,) where given so (broadcast over the
+        stages by whoever uses them: no copy per solve)."""
         n = self.steps
         x0 = _array("x0", x0, (NX,), allow_nan=True)
         x_ref = _array("x_ref", x_ref, (n + 1, NX))
@@ -260,11 +294,11 @@ class NMPCSolverBase(WarmStartSolver):
             rate = self._rate
         else:
             rate = (
-                np.broadcast_to(_array("rate_bound", rate_bound, None), (n,))
+                np.full(n, _array("rate_bound", rate_bound, ()))
                 if np.ndim(rate_bound) == 0
                 else _array("rate_bound", rate_bound, (n,))
             )
-            if np.any(rate < 0):
+            if rate.min() < 0:
                 raise TestbedError(
                     f"rate_bound must be >= 0 [rad/s] at every stage, got min "
                     f"{rate.min():.3g}; floor the tightened bound before solving"
@@ -275,14 +309,15 @@ class NMPCSolverBase(WarmStartSolver):
             if len(u_bounds) != 2:
                 raise TestbedError("u_bounds must be a pair (u_lo, u_hi), each (N, 4) or (4,) [N]")
             u_lo, u_hi = (
-                np.broadcast_to(_array(name, b, None), (n, NU)) if np.shape(b) == (NU,) else _array(name, b, (n, NU))
+                _array(name, b, (NU,) if np.shape(b) == (NU,) else (n, NU))
                 for name, b in zip(("u_lo", "u_hi"), u_bounds)
             )
-            if np.any(u_lo > u_hi):
-                k, j = np.argwhere(u_lo > u_hi)[0]
+            if (u_lo > u_hi).any():
+                k, j = np.argwhere(np.broadcast_to(u_lo > u_hi, (n, NU)))[0]
+                lo, hi = np.broadcast_to(u_lo, (n, NU)), np.broadcast_to(u_hi, (n, NU))
                 raise TestbedError(
                     f"u_bounds: u_lo > u_hi at stage {k}, rotor {j} "
-                    f"({u_lo[k, j]:.4g} > {u_hi[k, j]:.4g} N); pass u_lo <= u_hi"
+                    f"({lo[k, j]:.4g} > {hi[k, j]:.4g} N); pass u_lo <= u_hi"
                 )
         return x0, x_ref, u_ref, rate, u_lo, u_hi
 
@@ -294,6 +329,6 @@ def _array(name: str, value, shape: tuple[int, ...] | None, *, allow_nan: bool =
         raise TestbedError(f"{name} must be a float array, got {type(value).__name__}") from err
     if shape is not None and arr.shape != shape:
         raise TestbedError(f"{name} has shape {arr.shape}, expected {shape}")
-    if not allow_nan and not np.all(np.isfinite(arr)):
+    if not allow_nan and not np.isfinite(arr).all():
         raise TestbedError(f"{name} contains NaN or inf; references and bounds must be finite")
     return arr

@@ -230,12 +230,12 @@ def run_sqp(
     it = 0
     for it in range(1, iterations + 1):
         evaluate()
-        stat, prim, comp = kkt
-        solved = stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and np.all(np.isfinite(w_next))
+        stat, prim, comp = kkt.tolist()
+        solved = stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and np.isfinite(w_next).all()
         if not solved and retry is not None and max(stat, prim, comp) < RETRY_BELOW:  # a near miss
             retry()  # the same iteration again, by the more careful solver (same inputs, same outputs)
-            stat, prim, comp = kkt
-            solved = stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and np.all(np.isfinite(w_next))
+            stat, prim, comp = kkt.tolist()
+            solved = stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and np.isfinite(w_next).all()
         if not solved:
             return (
                 w_in.copy(),
@@ -246,7 +246,9 @@ def run_sqp(
                     f"stationarity {stat:.2e}, infeasibility {prim:.2e}, complementarity {comp:.2e}"
                 ),
             )
-        step = np.max(np.abs(w_next - w_in))
+        if it == iterations:  # the last one (RTI: the only one): no convergence test needed
+            return w_next.copy(), it, True, ""
+        step = np.abs(w_next - w_in).max()
         w_in[:] = w_next
         if step < SQP_TOL:
             break
@@ -301,7 +303,9 @@ class QuadrotorNMPC(NMPCSolverBase):
         self._x0_in[:] = x0
         self._p_in[: x_ref.size] = x_ref.ravel()
         self._p_in[x_ref.size :] = u_ref.ravel()
-        self._ulo_in[:], self._uhi_in[:], self._rate_in[:] = u_lo.ravel(), u_hi.ravel(), rate
+        self._ulo_in.reshape(-1, NU)[:] = u_lo  # (N, 4) or (4,) broadcast over the stages
+        self._uhi_in.reshape(-1, NU)[:] = u_hi
+        self._rate_in[:] = rate
         return run_sqp(
             self._eval,
             self._w_in,

@@ -75,6 +75,7 @@ class ButterworthFilter:
         from scipy import signal  # here, not at import: scipy.signal costs ~0.5 s to import
 
         self.sos = signal.butter(order, cutoff_hz, btype="low", fs=sample_rate_hz, output="sos")
+        self._sections = [tuple(float(c) for c in sec) for sec in self.sos]  # Python floats: cheaper per sample
         self._zi_unit = signal.sosfilt_zi(self.sos)  # (n_sections, 2) for a unit step
         self._state: np.ndarray | None = None
         self.dim = dim
@@ -88,9 +89,7 @@ class ButterworthFilter:
         if self._state is None:
             self._state = self._zi_unit[:, :, None] * x[None, None, :]
         y = x
-        for s, sec in enumerate(self.sos):
-            b0, b1, b2, _, a1, a2 = sec
-            z = self._state[s]
+        for z, (b0, b1, b2, _, a1, a2) in zip(self._state, self._sections):
             out = b0 * y + z[0]
             z[0] = b1 * y - a1 * out + z[1]
             z[1] = b2 * y - a2 * out
@@ -107,6 +106,10 @@ class _Channel:
     bias: np.ndarray
     pending: dict[int, np.ndarray] = field(default_factory=dict)  # sample step -> reading
     held: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.shape = (self.spec.dim,)
+        self.noisy = bool(self.noise_std.any())
 
 
 class SensorSuite:
@@ -181,13 +184,15 @@ class SensorSuite:
         """Store the ideal readings taken at ``step`` for the channels that sample now."""
         for name, ch in self._channels.items() if step == 0 else self._sampling_at[step % self._cycle]:
             try:
-                value = np.array(ideal[name], dtype=float).reshape(ch.spec.dim)
+                value = np.asarray(ideal[name], dtype=float)  # not kept: the sum below is a new array
             except KeyError:
                 raise TestbedError(
                     f"the plant provides no sensor channel '{name}'; it provides "
                     f"{sorted(ideal)}: fix the sensor suite configuration"
                 ) from None
-            if ch.noise_std.any():
+            if value.shape != ch.shape:
+                value = value.reshape(ch.shape)
+            if ch.noisy:
                 value = value + self._rng.normal(0.0, 1.0, ch.spec.dim) * ch.noise_std
             ch.pending[step + ch.delay] = value + ch.bias
 

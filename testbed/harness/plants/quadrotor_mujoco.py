@@ -247,7 +247,8 @@ class MujocoQuadrotor:
         self._command = self._rotor_speeds(d).copy()
         self._last_command = None
         d.ctrl[:] = self._command
-        self._warnings_seen = int(d.warning.number.sum())
+        self._warning_count = d.warning.number  # a view of MjData's counters, read after every step
+        self._warnings_seen = int(self._warning_count.sum())
         mujoco.mj_forward(m, d)
 
     def step(self, command: Command) -> None:
@@ -261,16 +262,17 @@ class MujocoQuadrotor:
         self._check(d)
 
     def _check(self, d: mujoco.MjData) -> None:
-        qvel = d.qvel
-        speed_sq = float(qvel[0:3] @ qvel[0:3])  # NaN propagates into the comparisons below
-        if not (speed_sq < MAX_SPEED**2 and float(qvel[3:6] @ qvel[3:6]) < MAX_BODY_RATE**2):
+        # Python floats: each numpy call on these 3-vectors costs more than the arithmetic
+        vx, vy, vz, wx, wy, wz = d.qvel[0:6].tolist()
+        # NaN propagates into the comparisons, which are then false
+        if not (vx * vx + vy * vy + vz * vz < MAX_SPEED**2 and wx * wx + wy * wy + wz * wz < MAX_BODY_RATE**2):
             self._raise_bad_state(d)
         floor = self._floor
         if floor is not None and d.qpos[2] < floor:
             raise SimulationEnded(ExitStatus.CRASHED, f"vehicle reached the floor (z = {d.qpos[2]:.3f} m)", time=d.time)
         if floor is not None and self._load_qpos is not None and d.qpos[self._load_qpos[2]] < floor:
             raise SimulationEnded(ExitStatus.CRASHED, "payload reached the floor", time=d.time)
-        if int(d.warning.number.sum()) != self._warnings_seen:
+        if sum(self._warning_count.tolist()) != self._warnings_seen:
             names = [mujoco.mjtWarning(i).name for i, n in enumerate(d.warning.number) if n]
             raise SimulationEnded(ExitStatus.DIVERGED, f"MuJoCo warning {names}", time=d.time)
 
