@@ -77,7 +77,7 @@ def replay(path: Path, solver_name: str) -> dict:
     from controllers.nmpc import IpoptNMPC, NMPCConfig, QuadrotorNMPC, blasfeo
     from testbed.core.quadrotor_params import QuadrotorParams
 
-    problems = np.load(path)
+    problems = dict(np.load(path))  # in memory: reading the npz per problem would time the zip too
     cls = IpoptNMPC if solver_name == "ipopt" else QuadrotorNMPC
     solver = cls(QuadrotorParams(), NMPCConfig())
     times, u0 = [], []

@@ -22,8 +22,10 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -146,13 +148,21 @@ class InputBounds:
     floor_hit: bool
 
 
-def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
-    """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
-    if not (np.isfinite(residue_sup) and residue_sup >= 0):
-        raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
+@functools.lru_cache(maxsize=16)
+def _growth(config: TighteningConfig) -> np.ndarray:
+    """``e^{L k T/N} - 1``, k = 0..N (N+1,), read-only: the same for every set of one config."""
     k = np.arange(config.n_stages + 1)
     L = config.lipschitz
-    radius = residue_sup / L * np.expm1(L * k * config.horizon / config.n_stages)
+    growth = np.expm1(L * k * config.horizon / config.n_stages)
+    growth.flags.writeable = False
+    return growth
+
+
+def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
+    """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
+    if not (math.isfinite(residue_sup) and residue_sup >= 0):
+        raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
+    radius = residue_sup / config.lipschitz * _growth(config)
     raw = config.rate_max - radius
     floor = config.rate_floor_value
     floor_hit = raw < floor
@@ -161,7 +171,7 @@ def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
 
 def input_bounds(*, residue_sup: float, u_min: float, u_max: float, config: TighteningConfig) -> InputBounds:
     """(46): the box ``[u_min, u_max]`` minus the ball of radius ``ū_res`` [N], floored."""
-    if not (np.isfinite(residue_sup) and residue_sup >= 0):
+    if not (math.isfinite(residue_sup) and residue_sup >= 0):
         raise TestbedError(f"input tightening needs a finite residue >= 0, got {residue_sup!r}")
     if not u_min < u_max:
         raise TestbedError(f"input tightening needs u_min < u_max, got {u_min}, {u_max} N")
@@ -212,7 +222,7 @@ class ConstraintTightener:
             residue_sup=u_sup, u_min=self.params.thrust_min, u_max=self.params.thrust_max, config=self.config
         )
         self._n_sets += 1
-        hits = int(np.sum(rate.floor_hit))
+        hits = int(np.count_nonzero(rate.floor_hit))
         if hits:
             self._n_rate_floor_sets += 1
             self._n_rate_floor_stages += hits

@@ -290,8 +290,8 @@ class MujocoQuadrotor:
         speeds [rad/s]."""
         mujoco.mj_forward(self.model, self.data)  # sensordata after mj_step lag by one step
         self._derived_stale = False
-        sd = self.data.sensordata
-        readings = {name: sd[s].copy() for name, s in self._sensor.items()}
+        sd = self.data.sensordata.copy()  # one copy; the readings are views of it, not of MjData
+        readings = {name: sd[s] for name, s in self._sensor.items()}
         readings["rotor_speed"] = self._rotor_speeds(self.data).copy()
         return readings
 
