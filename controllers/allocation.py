@@ -294,18 +294,24 @@ class RotorAllocator:
         return x, active
 
     # ---------------------------------------------------------------- outputs
+    def saturation(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which rotor commands ω (4,) [rad/s] sit on the speed bounds (within 1e-9 of the upper
+        one): (at the lower bound, at the upper bound), each (4,) bool."""
+        tol = 1e-9 * self._w_hi
+        return omega <= self._w_lo + tol, omega >= self._w_hi - tol
+
     def _result(self, omega, target, w_prev, *, status, path, iterations, t0) -> AllocationResult:
         wrench = self.predicted_wrench(omega=omega, omega_prev=w_prev)
         residual = target - wrench
-        tol = 1e-9 * self._w_hi
+        low, high = self.saturation(omega)
         info = {
             "status": status,
             "path": path,
             "iterations": iterations,
             "cost": self._cost(residual),
             "residual_norm": float(np.linalg.norm(residual)),
-            "saturated_low": omega <= self._w_lo + tol,
-            "saturated_high": omega >= self._w_hi - tol,
+            "saturated_low": low,
+            "saturated_high": high,
             "solve_time_s": time.perf_counter() - t0,
         }
         info["n_saturated"] = int(np.sum(info["saturated_low"]) + np.sum(info["saturated_high"]))

@@ -145,7 +145,7 @@ class _IndiCascade:
             "thrust_nmpc": cmd.thrust_nmpc,
             "force_ext": cmd.disturbance.force,
             "torque_ext": cmd.disturbance.torque,
-            "alloc_saturated": float(np.any(alloc.info.get("saturated", False))),
+            "alloc_saturated": float(alloc.info["n_saturated"] > 0),
         }
         info.update(self._after_allocation(t, cmd, alloc, setpoint))
         return alloc.omega, info
@@ -190,12 +190,16 @@ class _IndiCascade:
             "thrust_nmpc": float(y[Y["thrust_nmpc"]]),
             "force_ext": y[Y["force_ext"]].copy(),
             "torque_ext": torque_ext,
-            # as the Python path: it reads alloc.info["saturated"], which the allocator does not set
-            "alloc_saturated": 0.0,
+            "alloc_saturated": self._saturated(omega),
         }
         triggered = bool(y[Y["triggered"]]) if isinstance(self.inner, TiltPrioritizedINDI) else None
         info.update(self._residue_info(t, tau_res, u_res, triggered))
         return omega, info
+
+    def _saturated(self, omega: np.ndarray) -> float:
+        """1.0 where a rotor command sits on a speed bound (the allocation's ``n_saturated > 0``)."""
+        low, high = self.allocator.saturation(omega)
+        return float(low.any() or high.any())
 
     def _native_to_python(self) -> None:
         """Hand the compiled tick's state to the Python objects (before a Python-path sample)."""
