@@ -34,6 +34,22 @@ def test_streaming_filter_equals_scipy_sosfilt(rng):
     assert all(g(np.array([3.0]))[0] == pytest.approx(3.0, abs=1e-12) for _ in range(50))
 
 
+@pytest.mark.parametrize("order", [2, 4])
+def test_compiled_filter_step_equals_the_python_loop_bit_for_bit(rng, monkeypatch, order):
+    x = rng.standard_normal((300, 20)) + np.r_[np.zeros(19), 9.81]  # one channel far from zero
+    compiled = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=order, dim=20)
+    assert compiled._compiled is not None  # a C compiler is part of the set-up (make setup)
+    monkeypatch.setenv("TESTBED_NATIVE_SENSORS", "0")
+    python = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=order, dim=20)
+    assert python._compiled is None
+    for k, xi in enumerate(x):
+        if k == 150:  # a reset starts a new state array: the compiled step must follow it
+            compiled.reset(), python.reset()
+        a, b = compiled(xi), python(xi)
+        np.testing.assert_array_equal(a, b)
+    assert not np.shares_memory(compiled(x[0]), compiled(x[1]))  # each output its own array
+
+
 def test_filter_attenuates_above_cutoff():
     fs = 250.0
     f = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=fs, dim=1)

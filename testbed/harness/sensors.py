@@ -24,6 +24,7 @@ import numpy as np
 
 from testbed.core import Measurement, TestbedError
 from testbed.core.timing import steps_of_duration, steps_per_period
+from testbed.harness.sensor_filter import CompiledSections
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ class ButterworthFilter:
         self._zi_unit = signal.sosfilt_zi(self.sos)  # (n_sections, 2) for a unit step
         self._state: np.ndarray | None = None
         self.dim = dim
+        self._compiled = CompiledSections.build(self.sos, dim)  # None: the Python loop below
 
     def reset(self) -> None:
         self._state = None
@@ -88,6 +90,8 @@ class ButterworthFilter:
         x = np.asarray(x, dtype=float)
         if self._state is None:
             self._state = self._zi_unit[:, :, None] * x[None, None, :]
+        if self._compiled is not None and x.shape == (self.dim,):
+            return self._compiled.step(self._state, x)
         y = x
         for z, (b0, b1, b2, _, a1, a2) in zip(self._state, self._sections):
             out = b0 * y + z[0]
