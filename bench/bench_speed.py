@@ -5,9 +5,10 @@
    warm-starts from its own previous solution), RTI + HPIPM on the AVX2 BLASFEO (where installed,
    controllers/nmpc/blasfeo.py) and on casadi's generic BLASFEO (another process: one BLASFEO per
    process), Ipopt; the wing's on its closed loop at 27 m/s (bench_wing_nmpc.py's set-up).
-2. RACE1 real-time factor per controller (nmpc, loosely coupled, tightly coupled), each in a fresh
-   process: loop only (the loop's own wall clock) and whole process (start-up, imports, build,
-   run, metrics), for the compiled INDI tick and (tightly coupled) the Python reference tick.
+2. RACE1 real-time factor per controller (nmpc, loosely coupled, tightly coupled), the median of
+   three flights (their spread beside it), each in a fresh process: loop only (the loop's own wall
+   clock) and whole process (start-up, imports, build, run, metrics), for the compiled INDI tick
+   and (tightly coupled) the Python reference tick.
 3. The quadrotor plant step with sensors, drag and the slung-load cable (the loop's per-step
    work: sensor tick, mj_step with the passive callback, exit checks, cable log) against a truly
    bare mj_step of the same model (fresh MjData, no Python callback installed).
@@ -179,19 +180,28 @@ def race1_run(controller: str) -> dict:
 
 
 def section_loop(quick: bool) -> None:
-    print(f"\n== 2. RACE1 real-time factor, one fresh process each ({load()})")
+    repeats = 1 if quick else 3
+    print(f"\n== 2. RACE1 real-time factor, one fresh process per flight, median of {repeats} ({load()})")
     cases = [("nmpc", {}), ("loosely-coupled", {}), ("tightly-coupled", {})]
     if not quick:
         cases.append(("tightly-coupled", {"TESTBED_NATIVE_TICK": "0"}))
-    print(f"  {'controller':38s} {'loop x':>7s} {'process x':>9s} {'NMPC med ms':>11s} {'avg pos err m':>19s}  load")
+    print(
+        f"  {'controller':38s} {'loop x':>7s} {'(min-max)':>11s} {'process x':>9s} {'NMPC med ms':>11s} "
+        f"{'avg pos err m':>19s}  load"
+    )
     for controller, env in cases:
-        t0 = time.perf_counter()
-        r = in_subprocess("race1_run", controller, env=env)
-        wall = time.perf_counter() - t0
+        loop, process, nmpc = [], [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            r = in_subprocess("race1_run", controller, env=env)
+            wall = time.perf_counter() - t0
+            loop.append(r["real_time_factor"])
+            process.append(r["simulated_time"] / wall)
+            nmpc.append(r["solve_time_median"])
         label = controller + (" (Python INDI tick)" if env else "")
         print(
-            f"  {label:38s} {r['real_time_factor']:7.2f} {r['simulated_time'] / wall:9.2f} "
-            f"{1e3 * r['solve_time_median']:11.3f} {r['avg_position_error']:19.16f}  {load()}"
+            f"  {label:38s} {np.median(loop):7.2f} {f'({min(loop):.1f}-{max(loop):.1f})':>11s} "
+            f"{np.median(process):9.2f} {1e3 * np.median(nmpc):11.3f} {r['avg_position_error']:19.16f}  {load()}"
         )
 
 
