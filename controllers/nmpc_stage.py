@@ -46,7 +46,7 @@ def _state_from(measurement: Measurement, attitude: str = "measured", states: st
     m = measurement.raw if states == "raw" else measurement.filtered
     q = np.asarray(m["attitude"], dtype=float)
     if states == "filtered":  # a filtered quaternion is no longer of unit norm
-        q = q / np.linalg.norm(q)
+        q = q / math.sqrt(q.dot(q))  # = np.linalg.norm(q), without its dispatch
     if attitude == "specific_force":
         q = _equivalent_attitude(q, m["accelerometer"])
     return np.concatenate([m["position"], m["velocity"], q, m["gyro"]])
