@@ -3,7 +3,7 @@
 Score = killed / (killed + survived + timeout + suspicious); mutants no test reaches ("no
 tests") are counted apart: they are code the targeted fast tests do not run at all. For the wing
 scenario module only ``wing_metrics`` (the metrics) is scored. Survivors are listed by name so
-`mutmut show NAME` gives the diff.
+`mutmut show NAME` gives the diff; they are counted by function at the end.
 """
 
 from __future__ import annotations
@@ -44,6 +44,10 @@ def main(root: Path = Path("mutants")) -> int:
     print(f"\n{len(survivors)} survivors (`mutmut show NAME`):")
     for name in survivors:
         print("  " + name)
+    by_function = Counter(name.rpartition("__mutmut_")[0] for name in survivors)
+    print("\nsurvivors by function:")
+    for function, n in by_function.most_common():
+        print(f"  {n:4d}  {function}")
     return 0
 
 

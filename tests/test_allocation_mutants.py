@@ -62,10 +62,12 @@ def _problems():
     # an interior optimum: every variable free
     A = rng.normal(size=(4, 4))
     out.append((A, A @ np.array([1.0, 2.0, 3.0, 4.0]), lo, hi))
+    # a box whose lower bounds are not 0 (a vehicle with thrust_min > 0)
+    out.append((rng.normal(size=(4, 4)), rng.normal(size=4) * 20.0, np.full(4, 0.5), np.full(4, 8.5)))
     return out
 
 
-@pytest.mark.parametrize("case", range(7))
+@pytest.mark.parametrize("case", range(8))
 def test_box_lsq_finds_the_brute_force_optimum_from_any_active_set_guess(case):
     A, y, lo, hi = _problems()[case]
     x_ref, act_ref = _brute_box_lsq(A, y, lo, hi)
@@ -289,3 +291,16 @@ def test_hold_policy_falls_back_to_hover_when_the_remembered_command_is_unusable
     held = alloc.allocate(thrust=9.0, torque=np.zeros(3), omega_prev=np.array([np.inf, 0.0, 0.0, 0.0]))
     assert held.info["status"] == "nonfinite_input"
     np.testing.assert_array_equal(held.omega, np.full(4, 1000.0))
+
+
+def test_held_result_reports_the_finite_part_of_the_demand():
+    """The hold policy's residual is the demand with its non-finite entries read as 0, minus the
+    wrench of the held command (no G2 term: the command does not change), no iteration."""
+    alloc = RotorAllocator(PARAMS, AllocationConfig(nonfinite_policy="hold"))
+    alloc.reset(omega_prev=np.full(4, 1000.0))
+    held = alloc.allocate(thrust=8.0, torque=np.array([np.nan, 0.01, np.inf]))
+    wrench = PARAMS.G1 @ (CT * np.full(4, 1000.0) ** 2)
+    np.testing.assert_allclose(held.wrench, wrench, rtol=1e-15)
+    np.testing.assert_allclose(held.residual, np.array([8.0, 0.0, 0.01, 0.0]) - wrench, rtol=1e-15, atol=1e-15)
+    assert held.info["iterations"] == 0
+    assert held.info["residual_norm"] == pytest.approx(np.linalg.norm(held.residual), rel=1e-15)

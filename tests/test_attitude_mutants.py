@@ -61,6 +61,7 @@ def test_shortest_rotation_past_90_degrees():
         ([0.0, 0.0, -4.0], [0.0, 0.0, -1.0, 0.0]),
         ([1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]),  # x × x = 0: then x × y = z
         ([0.0, 3.0, 0.0], [0.0, 0.0, 0.0, -1.0]),  # y × x = -z
+        ([1.0, 1.0, 0.0], [0.0, 0.0, 0.0, -1.0]),  # (x + y)/√2 × x = -z/√2, normalised
     ],
 )
 def test_antiparallel_vectors_turn_half_way_about_the_pinned_axis(a, expected):

@@ -34,6 +34,14 @@ def test_the_environment_switch(monkeypatch, value, on):
         assert tick.step_code == native.OK  # nothing has failed yet
 
 
+def test_no_library_means_the_python_path(monkeypatch):
+    """Without a compiled library (no C compiler) build gives None: the cascade then runs the
+    Python reference."""
+    monkeypatch.setattr(native, "_library", lambda: None)
+    assert native.NativeTick.build(PARAMS, dt=0.004, gains=None, allocation=AllocationConfig()) is None
+    assert TightlyCoupledController().native is None
+
+
 def test_parameter_vector_layout_by_hand():
     gains = TiltPrioritizedGains(k_r=1.5, k_y=0.7, rho=0.5, k_omega=(0.1, 0.2, 0.4), tilt_torque_floor=0.05)
     p = native.parameter_vector(PARAMS, dt=0.004, gains=gains, allocation=AllocationConfig(dt=0.008))
