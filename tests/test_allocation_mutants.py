@@ -304,3 +304,12 @@ def test_held_result_reports_the_finite_part_of_the_demand():
     np.testing.assert_allclose(held.residual, np.array([8.0, 0.0, 0.01, 0.0]) - wrench, rtol=1e-15, atol=1e-15)
     assert held.info["iterations"] == 0
     assert held.info["residual_norm"] == pytest.approx(np.linalg.norm(held.residual), rel=1e-15)
+
+
+def test_saturation_tolerance_is_1e9_of_the_top_speed():
+    """A command within 1e-9 ω_max (2.4e-6 rad/s) of a bound counts as on it, one 3e-6 rad/s away
+    does not (the log's alloc_saturated and the info flags read this)."""
+    alloc = RotorAllocator(PARAMS)
+    low, high = alloc.saturation(np.array([1e-6, 3e-6, W_MAX - 1e-6, W_MAX - 3e-6]))
+    np.testing.assert_array_equal(low, [True, False, False, False])
+    np.testing.assert_array_equal(high, [False, False, True, False])

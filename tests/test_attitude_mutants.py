@@ -18,6 +18,7 @@ import pytest
 from controllers.indi import (
     AttitudeINDI,
     FilteredSignals,
+    FiniteDifference,
     NmpcSetpoint,
     RotorWrenchEstimator,
     TiltPrioritizedGains,
@@ -269,3 +270,15 @@ def test_rotor_wrench_estimator_includes_g2_by_default():
     wrench = est.update(omega)
     expected = PARAMS.G1 @ (PARAMS.thrust_coeff * omega**2) + PARAMS.G2 @ np.full(4, 4.0 / 0.004)
     np.testing.assert_allclose(wrench.torque, expected[1:4], rtol=1e-12)
+
+
+def test_finite_differences_take_any_shape_of_their_size():
+    diff = FiniteDifference(dt=0.5, size=3)
+    diff.reset(np.zeros((3, 1)))
+    np.testing.assert_array_equal(diff.update(np.ones((1, 3))), [2.0, 2.0, 2.0])
+    est = RotorWrenchEstimator(PARAMS, dt=0.004)
+    omega = np.array([1100.0, 1120.0, 1090.0, 1105.0])
+    flat = est.update(omega)
+    est.reset()
+    shaped = est.update(omega.reshape(1, 4))
+    assert shaped.thrust == flat.thrust and shaped.torque.shape == (3,)
