@@ -114,3 +114,23 @@ def test_unknown_channel_names_are_refused():
         suite.capture(0, _ideal(0))
     with pytest.raises(TestbedError, match="unknown sensor channel"):
         cfg.with_noise(gyro=0.1)
+
+
+def test_the_default_filter_is_second_order():
+    """§VII-A: "a second-order Butterworth low-pass filter with a 30 Hz cut-off": one section."""
+    f = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, dim=1)
+    b, a = signal.butter(2, 30.0, fs=250.0)
+    assert f.sos.shape == (1, 6)
+    np.testing.assert_allclose(f.sos[0], np.r_[b, a], rtol=1e-12)
+
+
+def test_readings_of_any_shape_with_the_channel_size_are_taken_flat():
+    """A plant may hand a channel as (3, 1) or (1, 3) (a column from a Jacobian, a row of a
+    matrix): the measurement is the flat (3,) reading, the same as from a (3,) array."""
+    cfg = SensorSuiteConfig(channels=(ChannelSpec("v", 3),), rate_hz=500.0, filter_cutoff_hz=None)
+    flat, shaped = (SensorSuite(cfg, physics_dt=0.002, rng=np.random.default_rng(0)) for _ in range(2))
+    for suite, value in ((flat, np.array([1.0, 2.0, 3.0])), (shaped, np.array([[1.0], [2.0], [3.0]]))):
+        suite.capture(0, {"v": value})
+    a, b = flat.measure(0)["v"], shaped.measure(0)["v"]
+    assert b.shape == (3,)
+    np.testing.assert_array_equal(a, b)
