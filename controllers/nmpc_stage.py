@@ -4,7 +4,6 @@ with the elapsed-time warm start, and the plan's setpoint between solves."""
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -17,8 +16,6 @@ from controllers.indi import (
 from controllers.nmpc import NMPCSolution, QuadrotorNMPC
 from testbed.core import Measurement
 from testbed.core.quadrotor_params import QuadrotorParams
-
-log = logging.getLogger(__name__)
 
 
 class _DelayedStates:
@@ -41,12 +38,18 @@ class _DelayedStates:
         return self._buffer[0]
 
 
+def _unit(q: np.ndarray) -> np.ndarray:
+    """q / |q|, |q| = sqrt(q.q) as ``np.linalg.norm`` computes it for a vector (same bits), without
+    its dispatch (this runs at every INDI sample)."""
+    return q / math.sqrt(q.dot(q))
+
+
 def _state_from(measurement: Measurement, attitude: str = "measured", states: str = "raw") -> np.ndarray:
     """The NMPC's 13-state [ζ, v, q, Ω] from the raw or the filtered measurement."""
     m = measurement.raw if states == "raw" else measurement.filtered
     q = np.asarray(m["attitude"], dtype=float)
     if states == "filtered":  # a filtered quaternion is no longer of unit norm
-        q = q / math.sqrt(q.dot(q))  # = np.linalg.norm(q), without its dispatch
+        q = _unit(q)
     if attitude == "specific_force":
         q = _equivalent_attitude(q, m["accelerometer"])
     return np.concatenate([m["position"], m["velocity"], q, m["gyro"]])
@@ -125,9 +128,7 @@ class NmpcStage:
         sol = self.solution
         s = min(max((t - self.t_solved) / self._dt, 0.0), 1.0)
         x = (1 - s) * sol.x_plan[0] + s * sol.x_plan[1]
-        q = x[6:10]
-        quat = q / math.sqrt(q.dot(q))  # = np.linalg.norm(q), without its dispatch
-        return NmpcSetpoint(thrusts=sol.u_plan[0], rate=x[10:13], quat=quat)
+        return NmpcSetpoint(thrusts=sol.u_plan[0], rate=x[10:13], quat=_unit(x[6:10]))
 
     def info(self, sol: NMPCSolution) -> dict:
         return {

@@ -81,7 +81,6 @@ class PlanShift:
             stage[idx], offset[idx], last[idx] = rows, idx - rows * nz, n_rows - 1
         self._nz, self._stage, self._offset, self._last = nz, stage, offset, last
         self._quat = layout.x[:, QUAT]
-        self._whole = (np.minimum(stage + 1, last).astype(int) * nz + offset).astype(int)
         # (source indices and weights) per shift: a loop's elapsed times take a dozen float values
         self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -99,9 +98,9 @@ class PlanShift:
         return weights
 
     def __call__(self, w: np.ndarray, stages: float = 1.0) -> np.ndarray:
-        if stages == 1.0:
-            return w[self._whole]
         src0, g, src1, f = self._weights_of(stages)
+        if stages == 1.0:  # the classic shift: a gather (its weights are 1 and 0), no renormalising
+            return w[src0]
         out = g * w[src0] + f * w[src1]
         q = out[self._quat]
         out[self._quat] = q / np.linalg.norm(q, axis=1, keepdims=True)  # keep the quaternions unit

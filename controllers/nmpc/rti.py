@@ -208,6 +208,12 @@ def bind_buffer(step: ca.Function) -> tuple[list[np.ndarray], list[np.ndarray], 
     return args, results, buf, evaluate
 
 
+def _qp_solved(kkt: np.ndarray, w_next: np.ndarray) -> tuple[bool, list[float]]:
+    """(all three KKT residuals below :data:`KKT_TOL` and the step finite, the residuals)."""
+    residuals = kkt.tolist()
+    return all(r < KKT_TOL for r in residuals) and bool(np.isfinite(w_next).all()), residuals  # NaN fails
+
+
 def run_sqp(
     evaluate: Callable[[], None],
     w_in: np.ndarray,
@@ -230,12 +236,10 @@ def run_sqp(
     it = 0
     for it in range(1, iterations + 1):
         evaluate()
-        stat, prim, comp = kkt.tolist()
-        solved = stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and np.isfinite(w_next).all()
+        solved, (stat, prim, comp) = _qp_solved(kkt, w_next)
         if not solved and retry is not None and max(stat, prim, comp) < RETRY_BELOW:  # a near miss
             retry()  # the same iteration again, by the more careful solver (same inputs, same outputs)
-            stat, prim, comp = kkt.tolist()
-            solved = stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and np.isfinite(w_next).all()
+            solved, (stat, prim, comp) = _qp_solved(kkt, w_next)
         if not solved:
             return (
                 w_in.copy(),

@@ -9,15 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.app.wing_open_loop import (  # noqa: F401 (re-exported: the report's measurements)
-    LcoMetrics,
-    Trajectory,
-    lco_metrics,
-    mujoco_flutter_speed,
-    mujoco_growth_rate,
-    simulate_open_loop,
-    square_wave,
-)
+from testbed.app.wing_open_loop import Trajectory
 
 
 @dataclass
