@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[test]"
 	$(PY) -m pip install --quiet --no-deps -e examples/testbed-dfbc
+	$(PY) -m pip install --quiet --no-deps "rotorpy==3.0.0"  # the RotorPy check's reference: numpy + scipy only (docs/DEPENDENCIES.md#rotorpy)
 	$(PY) -m controllers.nmpc.blasfeo install || echo "no AVX2 BLASFEO: HPIPM stays on casadi's generic one (slower, same results)"
 	@touch $(STAMP)
 
