@@ -12,6 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
+from testbed.core.rotor_aero import RotorAeroParams
+
 GRAVITY = 9.81  # m/s^2, inertial z up
 ROTOR_X_SIGNS = np.array([1.0, 1.0, -1.0, -1.0])
 ROTOR_Y_SIGNS = np.array([1.0, -1.0, -1.0, 1.0])
@@ -73,6 +75,8 @@ class QuadrotorParams:
     motor_time_constant: float = 0.02  # s, first-order lag on rotor speed
     body_rate_max: float = 15.0  # rad/s, |Ω| bound of the NMPC
     slung_load: SlungLoadParams = field(default_factory=SlungLoadParams)
+    # rotor-aerodynamic coefficients, used only where a RotorAeroConfig term is on (docs/MODEL.md#rotor-aerodynamics)
+    rotor_aero: RotorAeroParams = field(default_factory=RotorAeroParams)
 
     def __post_init__(self) -> None:
         positive = (
