@@ -37,8 +37,17 @@ def test_sweep_writes_each_result_and_a_summary(tmp_path):
     assert len(store.done()) == len(ITEMS)
 
 
-def _killed_sweep(folder):
-    run_sweep(ITEMS, folder, workers=1, progress=False)
+def _killed_sweep(folder, results_before_kill=2):
+    """The sweep, held after its first results are stored so that the kill lands between items
+    however slow the machine (a timed kill let a loaded machine finish them all first)."""
+    stored = []
+
+    def hold(*_):
+        stored.append(1)
+        if len(stored) == results_before_kill:
+            time.sleep(600)  # the test kills the process here
+
+    run_sweep(ITEMS, folder, workers=1, progress=False, on_result=hold)
 
 
 def test_killed_sweep_resumes_with_every_item_done_once(tmp_path):
@@ -53,12 +62,11 @@ def test_killed_sweep_resumes_with_every_item_done_once(tmp_path):
 
     while time.time() < deadline and len(finished()) < 2:
         time.sleep(0.05)
+    time.sleep(0.2)  # a third result, if the hold failed, would land here and fail the count below
     os.kill(proc.pid, signal.SIGKILL)
     proc.join()
-    before = {
-        p.name: p.stat().st_mtime_ns for p in (folder / "runs").glob("*.npz") if not p.name.endswith(".partial.npz")
-    }  # the kill may land mid-write
-    assert 0 < len(before) < len(ITEMS)
+    before = {p.name: p.stat().st_mtime_ns for p in finished()}
+    assert len(before) == 2
     ran = []
     run_sweep(ITEMS, folder, workers=1, progress=False, on_result=lambda i, s, r: ran.append(i))
     after = {p.name: p.stat().st_mtime_ns for p in (folder / "runs").glob("*.npz")}

@@ -23,6 +23,7 @@ import numpy as np
 
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
+from testbed.harness.references.euler_attitude import euler_to_state
 from testbed.harness.references.reference import FeasibilityReport, Reference, check_feasible, feasibility_report
 
 ELLIPTICITIES = (1, 2, 5)
@@ -35,6 +36,8 @@ DURATION = 20.0  # s
 TABLE_4_3_INFEASIBLE = frozenset(
     {(2, 30, 5), (2, 40, 5), (5, 20, 5), (5, 30, 5), (5, 30, 10), (5, 40, 5), (5, 40, 10), (5, 40, 15)}
 )
+# How the reference attitude is built from the outputs (docs/MODEL.md#ellipses)
+ATTITUDE_CONSTRUCTIONS = ("flatness", "euler")
 _NAME_RE = re.compile(r"^ellipse_([hv])_n(\d+)_v(\d+)_a(\d+)$")
 
 
@@ -154,26 +157,37 @@ def ellipse_reference(
     check: bool = True,
     include_excluded: bool = False,
     centre_height: float = CENTRE_HEIGHT,
+    attitude: str = "flatness",
 ) -> Reference:
     """The ellipse as a :class:`Reference` on [0, duration] s with step dt [s].
 
     ``check``: run :func:`check_feasible` (raises InfeasibleReferenceError if the vehicle
     cannot fly it). ``centre_height`` [m]: the thesis' 5 m puts the bottom of the large
     vertical ellipses below the floor (:meth:`EllipseCase.lowest_z`); lift it where a floor
-    exists.
+    exists. ``attitude`` (:data:`ATTITUDE_CONSTRUCTIONS`): "flatness" (exact, inverted over the
+    top where a/n > g) or "euler", the thesis' (4.40)-(4.46) as printed
+    (:mod:`~testbed.harness.references.euler_attitude`: upright there).
     """
     if isinstance(case, str):
         case = ellipse_case(case, include_excluded=include_excluded)
+    if attitude not in ATTITUDE_CONSTRUCTIONS:
+        raise TestbedError(f"ellipse_reference: attitude must be one of {ATTITUDE_CONSTRUCTIONS}, got {attitude!r}")
     params = params or QuadrotorParams()
     n = int(round(duration / dt))
     if n < 1 or abs(n * dt - duration) > 1e-9 * duration:
         raise TestbedError(f"ellipse_reference: duration {duration} s is not a multiple of dt {dt} s")
     t = np.linspace(0.0, duration, n + 1)
+    flat = ellipse_flat_outputs(case, t, centre_height=centre_height)
+    euler = None
+    if attitude == "euler":
+        keep = ("acceleration", "jerk", "yaw", "yaw_rate")
+        euler = euler_to_state(t=t, params=params, **{k: flat[k] for k in keep})
     ref = Reference.from_flat_outputs(
         name=case.name,
         t=t,
         params=params,
-        **ellipse_flat_outputs(case, t, centre_height=centre_height),
+        **flat,
+        attitude=euler,
         metadata=dict(
             kind="ellipse",
             orientation=case.orientation,
@@ -185,6 +199,7 @@ def ellipse_reference(
             k=case.k,
             in_table=case.in_table,
             centre_height=centre_height,
+            attitude=attitude,
         ),
     )
     if check:

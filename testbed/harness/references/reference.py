@@ -23,7 +23,7 @@ import numpy as np
 
 from testbed.core import ReferencePoint, TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
-from testbed.harness.references.flatness import flat_to_state
+from testbed.harness.references.flatness import FlatState, flat_to_state
 
 log = logging.getLogger(__name__)
 
@@ -131,13 +131,16 @@ class Reference:
         yaw_acc: np.ndarray,
         params: QuadrotorParams,
         metadata: Mapping[str, Any] | None = None,
+        attitude: FlatState | None = None,
     ) -> Reference:
         """Build the reference from flat outputs on the grid ``t`` (N,) via flatness.
 
         position..snap: (N, 3); yaw, yaw_rate, yaw_acc: (N,). See :func:`flat_to_state`.
+        ``attitude``: the attitude, rates and thrusts from another construction of the same
+        outputs (e.g. :func:`~testbed.harness.references.euler_attitude.euler_to_state`) instead.
         """
         t = np.asarray(t, dtype=float)
-        fs = flat_to_state(
+        fs = attitude or flat_to_state(
             acceleration=acceleration,
             jerk=jerk,
             snap=snap,

@@ -11,7 +11,8 @@ channel's white-noise std and constant bias, a number or one per component, in t
 units: ``sensors.gyro.noise_std=0.0027`` [rad/s]), ``disturbance.force`` [N] / ``disturbance.torque`` [N m] (the
 Table VIII 1 - cos pulses) and ``disturbance.reading`` ("per_axis" or "total": how the amplitude
 is shared between the two axes, see :func:`~testbed.harness.scenarios.quadrotor.one_minus_cos_wrench`);
-``start`` ("reference", "bounded" or "rest": the plant's initial state, see
+``reference.attitude`` ("flatness" or "euler": how an ellipse's reference attitude is built,
+docs/MODEL.md#ellipses); ``start`` ("reference", "bounded" or "rest": the plant's initial state, see
 :meth:`~testbed.harness.scenarios.quadrotor.QuadrotorScenario.initial_state`);
 ``divergence_distance`` [m] (farther from the reference ends the run, ``ExitStatus.OFF_REFERENCE``;
 ``None`` never ends it); wing: ``freestream`` [m/s] (known to plant and controllers alike).
@@ -95,6 +96,8 @@ def valid_override_names(scenario) -> list[str]:
         names += ["disturbance.reading"]
         names += [f"model.{f.name}" for f in fields(scenario.model)]
         names += ["faults", "start"]
+        if getattr(scenario.reference, "check", True) is False:  # an ellipse
+            names += ["reference.attitude"]
         names += list(leaves(scenario.wind, "wind"))
         names += [f"sensors.{c.name}.{f}" for c in scenario.sensors.channels for f in SENSOR_FIELDS]
     else:
@@ -128,6 +131,8 @@ def apply_overrides(scenario, overrides: Iterable[tuple[str, Any]]):
             pulses[leaf] = _number(value, name, 5.0)
         elif scenario.kind is VehicleKind.QUADROTOR and name == "start":
             scenario = scenario.with_(start=str(value))
+        elif scenario.kind is VehicleKind.QUADROTOR and name == "reference.attitude":
+            scenario = scenario.with_(reference=_ellipse_attitude(scenario, value))
         elif scenario.kind is VehicleKind.QUADROTOR and name == "disturbance.reading":
             pulses["reading"] = str(value)
         elif root == "wind" and leaf:  # docs/MODEL.md#wind, both vehicles
@@ -149,6 +154,23 @@ def apply_overrides(scenario, overrides: Iterable[tuple[str, Any]]):
 
         scenario = scenario.with_(disturbance=one_minus_cos_wrench(**pulses))
     return scenario
+
+
+def _ellipse_attitude(scenario, value: Any):
+    """The ellipse scenario's reference built by another attitude construction
+    (:data:`~testbed.harness.references.ellipses.ATTITUDE_CONSTRUCTIONS`)."""
+    from testbed.harness.references.ellipses import ATTITUDE_CONSTRUCTIONS
+
+    reference = scenario.reference
+    if not (is_dataclass(reference) and hasattr(reference, "attitude")) or getattr(reference, "check", True):
+        raise TestbedError(
+            f"'reference.attitude' applies to the Table VIII ellipses (ellipse_*), not to {scenario.name!r}"
+        )
+    if value not in ATTITUDE_CONSTRUCTIONS:
+        raise TestbedError(
+            f"bad value for 'reference.attitude': {value!r}; use one of {', '.join(ATTITUDE_CONSTRUCTIONS)}"
+        )
+    return replace(reference, attitude=str(value))
 
 
 def _number(value: Any, name: str, example: float) -> float:

@@ -286,6 +286,7 @@ class _NamedReference:
 
     name: str
     check: bool = True
+    attitude: str = "flatness"  # an ellipse's attitude construction (ellipses.ATTITUDE_CONSTRUCTIONS)
 
     def __call__(self):
         if self.check:
@@ -294,7 +295,7 @@ class _NamedReference:
             return load_reference(self.name)
         from testbed.harness.references import ellipse_reference
 
-        return ellipse_reference(self.name, check=False)
+        return ellipse_reference(self.name, check=False, attitude=self.attitude)
 
 
 def _race_gates(name: str) -> tuple:
