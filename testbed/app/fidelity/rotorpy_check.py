@@ -41,7 +41,8 @@ in :data:`BOUNDS` leave a factor ~100).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,8 @@ import numpy as np
 from testbed.core import TestbedError
 from testbed.core.quadrotor_model import POS, QUAT, RATE, ROTOR, VEL, QuadFeatures, full_dynamics, hover_state
 from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
+from testbed.core.rotations import quat_to_matrix
+from testbed.core.rotor_aero import RotorAeroConfig
 from testbed.core.wind import OneMinusCosGust, Sinusoid, WindSettings, wind_field
 
 ROTORPY_VERSION = "3.0.0"
@@ -78,7 +81,7 @@ def _rotorpy():
 # --- the mapping ------------------------------------------------------------------------------
 def rotorpy_params(params: QuadrotorParams, aero: dict[str, float] | None = None) -> dict:
     """RotorPy's ``quad_params`` for our vehicle; ``aero``: RotorPy's aero coefficients by its names
-    (``c_Dx, c_Dy, c_Dz, k_d, k_z, k_h, k_flap``; missing ones are 0)."""
+    (``c_Dx, c_Dy, c_Dz, k_d, k_z, k_h, k_flap``; missing ones are 0; :func:`aero_coefficients`)."""
     aero = dict(aero or {})
     unknown = set(aero) - set(AERO_NAMES)
     if unknown:
@@ -106,6 +109,38 @@ def rotorpy_params(params: QuadrotorParams, aero: dict[str, float] | None = None
 
 
 AERO_NAMES = ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z", "k_h", "k_flap")
+# Our switches (RotorAeroConfig) -> the RotorPy coefficients of that term (RotorPy has no ground effect).
+TERMS = {
+    "h_force": ("k_d", "k_z"),
+    "flapping": ("k_flap",),
+    "translational_lift": ("k_h",),
+    "parasitic_drag": ("c_Dx", "c_Dy", "c_Dz"),
+}
+
+
+def aero_coefficients(params: QuadrotorParams, terms=tuple(TERMS)) -> dict[str, float]:
+    """RotorPy's coefficients of our ``params.rotor_aero`` (its matched k_d, k_z, k_h resolved) for the
+    switches ``terms``; the others 0, which switches that term off in RotorPy (its ``aero`` flag is
+    all or nothing)."""
+    unknown = set(terms) - set(TERMS)
+    if unknown:
+        raise TestbedError(f"unknown rotor-aero terms {sorted(unknown)} for the RotorPy check; use {tuple(TERMS)}")
+    k_d, k_z, k_h = params.rotor_aero.resolve(params)
+    c_dx, c_dy, c_dz = params.rotor_aero.parasitic
+    every = {"k_d": k_d, "k_z": k_z, "k_h": k_h, "k_flap": params.rotor_aero.k_flap}
+    every.update(c_Dx=c_dx, c_Dy=c_dy, c_Dz=c_dz)
+    return {name: (every[name] if any(name in TERMS[t] for t in terms) else 0.0) for name in AERO_NAMES}
+
+
+def aero_config(terms=tuple(TERMS)) -> RotorAeroConfig:
+    """Our switch set with ``terms`` on (ground effect off: RotorPy has none)."""
+    return RotorAeroConfig(**{t: True for t in terms})
+
+
+def twin_features(terms=tuple(TERMS)) -> QuadFeatures:
+    """The twin's features for the check: the rotor-aero ``terms``, no rotor gyroscopics and none of Sun
+    et al.'s lumped drag (RotorPy has neither)."""
+    return QuadFeatures(rotor_gyro=False, drag=False, rotor_aero=aero_config(terms))
 
 
 def to_rotorpy_state(x: np.ndarray, wind=(0.0, 0.0, 0.0)) -> dict[str, np.ndarray]:
@@ -148,7 +183,7 @@ class _OneMinusCos:
 def rotorpy_wind_profiles(settings: WindSettings) -> list:
     """The deterministic parts of ``settings`` (mean, sinusoid, 1 - cos gust) as RotorPy wind profiles."""
     if settings.turbulence != "none" or any(settings.step.amplitude):
-        raise TestbedError("the RotorPy check takes a mean, a sinusoid and a 1 - cos gust only (no step, no turbulence)")
+        raise TestbedError("the RotorPy check's wind is a mean, a sinusoid and a 1 - cos gust (no step, no turbulence)")
     from rotorpy.wind.default_winds import ConstantWind, SinusoidWind
 
     sine = settings.sine
@@ -236,23 +271,74 @@ def fly_twin(
     return np.array(xs)
 
 
-# --- one case ---------------------------------------------------------------------------------
+# --- the wrench at one state -----------------------------------------------------------------
+def random_states(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """``n`` states for the wrench comparison: unit quaternions [w, x, y, z] (n, 4), velocity and wind
+    [m/s] (n, 3) (airspeeds up to ~15 m/s), body rates [rad/s] (n, 3) up to ~5, rotor speeds (n, 4)
+    around hover [rad/s], heights [m] (n, 3)."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(n, 4))
+    return {
+        "q": q / np.linalg.norm(q, axis=1, keepdims=True),
+        "v": rng.uniform(-6.0, 6.0, (n, 3)),
+        "wind": rng.uniform(-4.0, 4.0, (n, 3)),
+        "rate": rng.uniform(-5.0, 5.0, (n, 3)),
+        "rotor": rng.uniform(600.0, 1800.0, (n, 4)),
+        "position": np.column_stack([np.zeros((n, 2)), rng.uniform(1.0, 10.0, n)]),
+    }
+
+
+def wrenches(params: QuadrotorParams, terms, states: dict[str, np.ndarray], *, quad_params: dict | None = None):
+    """Body force [N] and torque [N m] at each of ``states``, ours (``rotor_aero_wrench``, Sun et al.'s
+    drag off) and RotorPy's (``compute_body_wrench`` on the body airspeed from scipy's rotation of its
+    quaternion): ((n, 3), (n, 3)) twice."""
+    from scipy.spatial.transform import Rotation
+
+    from testbed.core.rotor_aero import rotor_aero_wrench
+
+    ours = rotor_aero_wrench(params, aero_config(terms), drag=False)
+    vehicle = _rotorpy()(
+        quad_params if quad_params is not None else rotorpy_params(params, aero_coefficients(params, terms)), aero=True
+    )
+    f_ours, m_ours, f_rp, m_rp = [], [], [], []
+    for q, v, w, rate, rotor, pos in zip(*(states[k] for k in ("q", "v", "wind", "rate", "rotor", "position"))):
+        f, m = ours(q, v, w, rate, rotor, pos)
+        f_ours.append(np.asarray(f).ravel())
+        m_ours.append(np.asarray(m).ravel())
+        R = Rotation.from_quat(to_rotorpy_state(np.concatenate([pos, v, q, rate, rotor]))["q"]).as_matrix()
+        f, m = vehicle.compute_body_wrench(rate, rotor, R.T @ (v - w))
+        f_rp.append(f)
+        m_rp.append(m)
+    return (np.array(f_ours), np.array(m_ours)), (np.array(f_rp), np.array(m_rp))
+
+
+# --- the cases and the report ------------------------------------------------------------
 @dataclass(frozen=True)
 class Case:
-    """One comparison: which aero terms are on (RotorPy's names of their coefficients)."""
+    """One comparison: our rotor-aero switches ``terms`` on, RotorPy with those terms' coefficients."""
 
     name: str
-    terms: tuple[str, ...]  # subset of TERMS
-    question: str = ""
+    terms: tuple[str, ...]
+
+
+CASES = (
+    Case("rigid body (no aero)", ()),
+    Case("H-force alone", ("h_force",)),
+    Case("flapping alone", ("flapping",)),
+    Case("translational lift alone", ("translational_lift",)),
+    Case("parasitic drag alone", ("parasitic_drag",)),
+    Case("all shared terms", tuple(TERMS)),
+)
 
 
 @dataclass
 class CaseResult:
     case: Case
-    time: np.ndarray  # (K + 1,) s
-    errors: dict[str, np.ndarray]  # group -> (K + 1,) RotorPy vs twin
-    effect: dict[str, np.ndarray]  # group -> (K + 1,) twin with the terms vs without any aero
-    airspeed: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (K + 1,) |v_B| [m/s]
+    time: np.ndarray  # (K + 1,) [s]
+    errors: dict[str, np.ndarray]  # group -> (K + 1,): RotorPy vs the twin
+    effect: dict[str, np.ndarray]  # group -> (K + 1,): the twin with the terms vs the twin without aero
+    airspeed: np.ndarray  # (K + 1,) |v_B| [m/s] on the twin
+    seconds: tuple[float, float]  # wall time [s]: RotorPy, twin
 
     def worst(self) -> dict[str, float]:
         return {g: float(e.max()) for g, e in self.errors.items()}
@@ -263,33 +349,141 @@ class CaseResult:
 
 def check_inputs(params: QuadrotorParams, duration: float, dt: float, wind: WindSettings = CHECK_WIND):
     """(times (K + 1,), x0 (17,), commands (K, 4), winds (K, 3)) of the check; the wind of step k is
-    sampled at its end, t_{k+1} (where RotorPy's ``simulate`` samples it)."""
+    ours (``testbed.core.wind``) sampled at its end, t_{k+1} (where RotorPy's ``simulate`` samples it)."""
     if not (duration > 0 and dt > 0 and duration >= dt):
-        raise TestbedError(f"the RotorPy check needs duration >= dt > 0 [s], got {duration!r}, {dt!r}")
+        raise TestbedError(f"the RotorPy check needs duration >= dt > 0 [s], got {duration!r} and {dt!r}")
     k = int(round(duration / dt))
     times = np.arange(k + 1) * dt
     x0 = hover_state(params, QuadFeatures(), position=(0.0, 0.0, 30.0))
     x0[VEL] = START_VELOCITY
-    field_ = wind_field(wind, duration)
-    winds = np.array([field_(float(t)) for t in times[1:]])
+    ours = wind_field(wind, duration)
+    winds = np.array([ours(float(t)) for t in times[1:]])
     return times, x0, command_schedule(params, times[:-1]), winds
 
 
 def rotorpy_winds(wind: WindSettings, times: np.ndarray) -> np.ndarray:
-    """RotorPy's profiles for ``wind`` sampled at ``times[1:]`` (each step's end), shape (K, 3)."""
+    """RotorPy's own profiles for ``wind`` sampled at ``times[1:]`` (each step's end), shape (K, 3)."""
     profiles = rotorpy_wind_profiles(wind)
     return np.array([sum(p.update(float(t), None) for p in profiles) for t in times[1:]])
 
 
-def _airspeed(xs: np.ndarray, winds: np.ndarray) -> np.ndarray:
-    from testbed.core.rotations import quat_to_matrix
-
+def body_airspeed(xs: np.ndarray, winds: np.ndarray) -> np.ndarray:
+    """|Rᵀ (v - w)| [m/s] along states (K + 1, 17) with the step winds (K, 3) (the first step's at t = 0)."""
     w = np.vstack([winds[:1], winds])
     return np.array([np.linalg.norm(quat_to_matrix(x[QUAT]).T @ (x[VEL] - wk)) for x, wk in zip(xs, w)])
 
 
-def group_errors(xa: np.ndarray, xb: np.ndarray) -> dict[str, np.ndarray]:
-    """Per-group error norms over time (fidelity.quadrotor's groups, the 17-state vehicle)."""
-    from testbed.app.fidelity.quadrotor import group_errors as groups
+def run_case(
+    case: Case,
+    params: QuadrotorParams = QuadrotorParams(),
+    *,
+    duration: float = 2.0,
+    dt: float = 0.01,
+    baseline: np.ndarray | None = None,
+) -> CaseResult:
+    """Fly ``case`` on RotorPy (its wind profiles) and on the twin (ours); ``baseline``: the twin's
+    states without aero (computed when None)."""
+    from testbed.app.fidelity.quadrotor import group_errors
 
-    return groups(xa[:, :17], xb[:, :17])
+    times, x0, commands, winds = check_inputs(params, duration, dt)
+    t0 = time.perf_counter()
+    xs_rp = fly_rotorpy(
+        params, aero_coefficients(params, case.terms), x0, commands, rotorpy_winds(CHECK_WIND, times), dt=dt
+    )
+    t1 = time.perf_counter()
+    xs_tw = fly_twin(params, twin_features(case.terms), x0, commands, winds, dt=dt)
+    t2 = time.perf_counter()
+    if baseline is None:
+        baseline = xs_tw if not case.terms else fly_twin(params, twin_features(()), x0, commands, winds, dt=dt)
+    return CaseResult(
+        case,
+        times,
+        group_errors(xs_rp, xs_tw),
+        group_errors(xs_tw, baseline),
+        body_airspeed(xs_tw, winds),
+        (t1 - t0, t2 - t1),
+    )
+
+
+def run_rotorpy_check(
+    out_dir: Path,
+    *,
+    params: QuadrotorParams = QuadrotorParams(),
+    duration: float = 2.0,
+    dt: float = 0.01,
+    progress: bool = False,
+) -> Path:
+    """Every case of :data:`CASES`; writes ``report.md`` under ``out_dir`` and returns it."""
+    from testbed.core.progress import with_progress
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    times, x0, commands, winds = check_inputs(params, duration, dt)
+    baseline = fly_twin(params, twin_features(()), x0, commands, winds, dt=dt)
+    results = [
+        run_case(c, params, duration=duration, dt=dt, baseline=baseline)
+        for c in with_progress(CASES, "rotorpy", unit="case", enabled=progress)
+    ]
+    report = out_dir / "report.md"
+    report.write_text(markdown(results, params, duration, dt))
+    return report
+
+
+def markdown(results: list[CaseResult], params: QuadrotorParams, duration: float, dt: float) -> str:
+    """The report: per case the largest RotorPy-vs-twin error and what the terms change."""
+    from testbed.app.fidelity.quadrotor import GROUPS
+    from testbed.harness.provenance import provenance
+
+    meta = provenance()
+    groups = list(BOUNDS)
+    coeffs = aero_coefficients(params)
+    speeds = np.concatenate([r.airspeed for r in results])
+    lines = [
+        "# Rotor aerodynamics: our twin vs RotorPy",
+        "",
+        f"RotorPy {_rotorpy_version()} `Multirotor.step` (DOP853, rtol = atol = 1e-12) against the analytic "
+        f"twin's ODE (`full_dynamics`, DOP853 at the same tolerances), open loop, {duration:g} s at "
+        f"dt = {dt:g} s, the same rotor-speed commands (a collective step, roll and pitch doublets, a yaw "
+        "step) and the same wind (mean, sinusoid, 1 - cos gust), held over each step as RotorPy's "
+        f"simulator does. Start at {START_VELOCITY[0]:g} m/s forward; body airspeed "
+        f"{speeds.min():.1f}-{speeds.max():.1f} m/s. Commit `{meta['git_commit']}`, casadi "
+        f"{meta['versions']['casadi']}. Mapping and conventions: `testbed/app/fidelity/rotorpy_check.py`.",
+        "",
+        "Coefficients (ours, RotorPy's names): "
+        + ", ".join(f"{k} = {v:.3g}" for k, v in coeffs.items())
+        + f"; k_eta = c_t = {params.thrust_coeff:.3g}, k_m = c_q = {params.torque_coeff:.3g}, "
+        f"tau_m = {params.motor_time_constant:g} s.",
+        "",
+        "Each cell: the largest difference over the run (norm of the group; attitude as a rotation angle). "
+        "'effect': the twin with the case's terms against the twin without aero (what the terms change, "
+        "so that the agreement is not vacuous).",
+        "",
+        "| case | " + " | ".join(f"{g} [{GROUPS[g][1]}]" for g in groups) + " | effect: position [m] | pass |",
+        "|---|" + "---|" * (len(groups) + 2),
+    ]
+    for r in results:
+        w = r.worst()
+        effect = f"{r.effect['position'].max():.2e}" if r.case.terms else "-"
+        cells = " | ".join(f"{w[g]:.2e}" for g in groups)
+        lines.append(f"| {r.case.name} | {cells} | {effect} | {'yes' if r.passes() else '**no**'} |")
+    lines += [
+        f"| bound | {' | '.join(f'{BOUNDS[g]:.0e}' for g in groups)} | | |",
+        "",
+        "The bound: both sides solve the same ODE by DOP853 at 1e-12, so they differ by the two "
+        "integrations' error on two codings of it (about 1e-10 m over a few seconds); the bound leaves a "
+        "factor of about 100. A wrong sign or coefficient mapping shows as the 'effect' of its term "
+        "(1e-3 m and more). RotorPy has no ground effect, no linear body drag and no rotor "
+        "gyroscopics: those are off on the twin here (checked in `testbed fidelity quadrotor` and "
+        "`tests/test_aero_*.py`).",
+        "",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _rotorpy_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rotorpy")
+    except PackageNotFoundError:
+        return "(not installed)"
