@@ -8,7 +8,10 @@ The same expressions give
 * :func:`full_dynamics`: the numerical plant, state ``[ζ, v, q, Ω, ω]`` (17) or with the payload
   ``[ζ, v, q, Ω, ω, ζ_L, v_L]`` (23), input the commanded rotor speeds ``ω_c`` [rad/s] and the
   external force (inertial) and torque (body frame); with ``wind=True`` also the wind velocity
-  ``w`` [m/s] (inertial), the drag then acting on the airspeed ``v - w`` (docs/MODEL.md#wind).
+  ``w`` [m/s] (inertial), the drag then acting on the airspeed ``v - w`` (docs/MODEL.md#wind); with
+  any :class:`~testbed.core.rotor_aero.RotorAeroConfig` term on, thrust, G1 torques and drag come from
+  the one rotor-aerodynamics law :func:`testbed.core.rotor_aero.rotor_aero_wrench`
+  (docs/MODEL.md#rotor-aerodynamics).
 
 Conventions: inertial z up, q = [w, x, y, z] body -> inertial, Ω in the body frame.
 """
@@ -22,6 +25,7 @@ import numpy as np
 
 from testbed.core.quadrotor_params import GRAVITY, ROTOR_SPIN_SIGNS, QuadrotorParams
 from testbed.core.rotations import ca_quat_multiply, ca_quat_to_matrix
+from testbed.core.rotor_aero import RotorAeroConfig, rotor_aero_wrench, sun_drag_body
 
 # Index slices into the state vectors, named so nobody writes magic numbers.
 POS = slice(0, 3)
@@ -43,6 +47,7 @@ class QuadFeatures:
     rotor_gyro: bool = True  # G2 ω̇ and G3(Ω) ω torques
     drag: bool = True  # Sun et al. body-frame drag
     slung_load: bool = False  # point payload on a unilateral spring-damper cable
+    rotor_aero: RotorAeroConfig = RotorAeroConfig()  # rotor aerodynamics (docs/MODEL.md#rotor-aerodynamics), all off
 
     @property
     def state_dim(self) -> int:
@@ -71,9 +76,7 @@ def nominal_dynamics(params: QuadrotorParams) -> ca.Function:
 
 def drag_force_body(params: QuadrotorParams, v_body):
     """Sun et al. 2022 eq. (9): f_a,B [N] for the body-frame velocity v_B (casadi or numpy)."""
-    kdx, kdy, kdz = params.drag_coeffs
-    horizontal_sq = v_body[0] ** 2 + v_body[1] ** 2
-    return ca.vertcat(-kdx * v_body[0], -kdy * v_body[1], -kdz * v_body[2] + params.drag_quadratic * horizontal_sq)
+    return sun_drag_body(params, v_body)
 
 
 def cable_tension(params: QuadrotorParams, length, length_rate):
@@ -97,8 +100,15 @@ def full_dynamics(
 
     rotor = x[ROTOR]
     rotor_dot = (omega_cmd - rotor) / params.motor_time_constant
-    u = params.thrust_coeff * rotor**2
-    wrench = ca.DM(params.G1) @ u
+    aero = features.rotor_aero.any
+    if aero:  # thrust, G1 torques and drag from the one law (docs/MODEL.md#rotor-aerodynamics)
+        air = ca.DM.zeros(3) if wind_velocity is None else wind_velocity
+        law = rotor_aero_wrench(params, features.rotor_aero, drag=features.drag)
+        aero_force, aero_torque = law(x[QUAT], x[VEL], air, x[RATE], rotor, x[POS])
+        wrench = ca.vertcat(0, aero_torque)
+    else:
+        u = params.thrust_coeff * rotor**2
+        wrench = ca.DM(params.G1) @ u
     if features.rotor_gyro:
         G2 = ca.DM(params.G2)
         spin = ca.DM(ROTOR_SPIN_SIGNS).T @ rotor  # Σ s_i ω_i
@@ -109,7 +119,9 @@ def full_dynamics(
     R = ca_quat_to_matrix(x[QUAT])
     force = force_ext
     torque = torque_ext
-    if features.drag:
+    if aero:
+        force = force + R @ aero_force
+    elif features.drag:
         airspeed = x[VEL] if wind_velocity is None else x[VEL] - wind_velocity
         force = force + R @ drag_force_body(params, R.T @ airspeed)
 

@@ -178,7 +178,8 @@ def rotor_aero_wrench(vehicle: QuadrotorParams, config: RotorAeroConfig, *, drag
     R = ca_quat_to_matrix(q)
     v_body = R.T @ (v - wind)
     e_z = ca.DM([0.0, 0.0, 1.0])
-    spin = (1.0, -1.0, 1.0, -1.0)  # s_i of (4.7) (quadrotor_params.ROTOR_SPIN_SIGNS)
+    from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS as spin  # s_i of (4.7); here: it imports this module
+
     force = ca.SX.zeros(3)
     torque = ca.SX.zeros(3)
     for i, r_np in enumerate(vehicle.rotor_positions):
@@ -195,7 +196,7 @@ def rotor_aero_wrench(vehicle: QuadrotorParams, config: RotorAeroConfig, *, drag
         if config.h_force:
             f_i = f_i - w_i * ca.vertcat(k_d * v_i[0], k_d * v_i[1], k_z * v_i[2])
         force = force + f_i
-        torque = torque + ca.cross(r, f_i) + spin[i] * vehicle.torque_coeff * w_i**2 * e_z
+        torque = torque + ca.cross(r, f_i) + float(spin[i]) * vehicle.torque_coeff * w_i**2 * e_z
         if config.flapping:
             torque = torque - aero.k_flap * w_i * ca.cross(v_i, e_z)
     if config.parasitic_drag:

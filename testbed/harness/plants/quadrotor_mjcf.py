@@ -18,6 +18,7 @@ import numpy as np
 from testbed.core import TestbedError
 from testbed.core.quadrotor_model import HOVER_POSITION, QuadFeatures, hover_state
 from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
+from testbed.core.rotor_aero import RotorAeroConfig
 from testbed.harness.plants.mujoco_callbacks import compile_model
 
 GATE_OPENING = 1.0  # m, inner side of the square gate frames
@@ -40,6 +41,8 @@ class QuadrotorModelConfig:
     integrator: str = "RK4"  # "RK4", "implicitfast", "implicit" or "Euler"
     gates: tuple[tuple[float, ...], ...] = ()  # RACE gates as (x, y, z, yaw) [m, rad]
     crash_height: float | None = 0.0  # m: the run ends CRASHED below it; None: no floor (free space)
+    # rotor aerodynamics relative to the air (docs/MODEL.md#rotor-aerodynamics); all off by default
+    rotor_aero: RotorAeroConfig = RotorAeroConfig()
 
     def with_gates(self, gates) -> QuadrotorModelConfig:
         """A copy showing ``gates`` ((x, y, z[, yaw]) each) as visual-only frames."""
@@ -47,7 +50,9 @@ class QuadrotorModelConfig:
 
     def features(self) -> QuadFeatures:
         """The analytic-twin features this model corresponds to."""
-        return QuadFeatures(rotor_gyro=self.rotor_bodies, drag=self.drag, slung_load=self.slung_load)
+        return QuadFeatures(
+            rotor_gyro=self.rotor_bodies, drag=self.drag, slung_load=self.slung_load, rotor_aero=self.rotor_aero
+        )
 
 
 _INTEGRATORS = {

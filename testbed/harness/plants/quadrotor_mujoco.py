@@ -8,6 +8,10 @@ Forces the MJCF cannot express are added in a passive callback, so every RK4 sta
   (hinge velocities, or the lag actuators' activations in the lumped model);
 * Sun et al. body drag ``f_a,B`` at the centre of mass, on the airspeed ``Rᵀ (v - w)`` when a wind
   field ``w(t)`` is given (docs/MODEL.md#wind; the wind is logged, the controllers never see it);
+* with any rotor-aerodynamic term on (``config.rotor_aero``, docs/MODEL.md#rotor-aerodynamics): thrust,
+  G1 torques and drag instead from the one casadi law :func:`testbed.core.rotor_aero.rotor_aero_wrench`
+  (the analytic twin's), evaluated at each stage; the compiled force model (quadrotor_native.py) is not
+  extended with it (one source per law), so such a plant always runs this Python handler;
 * the cable: a unilateral spring-damper ``T = max(0, k (l - L) + c l̇)`` for ``l > L`` and exactly
   zero when slack (MuJoCo's own tendon damping is not dead-banded, so the whole cable force
   lives here), applied through the tendon Jacobian;
@@ -27,6 +31,7 @@ import numpy as np
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
 from testbed.core.quadrotor_model import HOVER_POSITION, hover_state
 from testbed.core.quadrotor_params import QuadrotorParams
+from testbed.core.rotor_aero import rotor_aero_wrench
 from testbed.core.wind import WindField
 from testbed.harness.disturbances import NO_WRENCH, Wrench
 from testbed.harness.plants import mujoco_callbacks, quadrotor_native
@@ -123,6 +128,7 @@ class MujocoQuadrotor:
         self._kd = tuple(p.drag_coeffs)
         self._kh = p.drag_quadratic
         self._drag = config.drag
+        self._aero = rotor_aero_wrench(p, config.rotor_aero, drag=config.drag) if config.rotor_aero.any else None
         self._floor = config.crash_height
         load = p.slung_load
         self._cable = (load.cable_length, load.stiffness, load.damping)
@@ -153,7 +159,7 @@ class MujocoQuadrotor:
     def _register_forces(self) -> None:
         """Route MuJoCo's passive callback for this plant's data to its force model: the same model
         compiled (quadrotor_native.py) for the plain plant with a wrench it knows, else _passive."""
-        plain = type(self)._passive is MujocoQuadrotor._passive
+        plain = type(self)._passive is MujocoQuadrotor._passive and self._aero is None
         self._native = quadrotor_native.NativeForces.build(self) if plain else None
         mujoco_callbacks.register(self.data, self._passive, native=self._native)
 
@@ -164,17 +170,20 @@ class MujocoQuadrotor:
     def _passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         # Scalar float arithmetic: on 3-vectors it is ~5x faster than numpy calls, and this
         # runs four times per RK4 step (see bench/bench_quadrotor_plant.py).
-        w1, w2, w3, w4 = (d.qvel[6:10] if self.config.rotor_bodies else d.act).tolist()
-        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        ct = self._ct
-        thrust = ct * (s1 + s2 + s3 + s4)
-        (ax1, ax2, ax3, ax4), (ay1, ay2, ay3, ay4) = self._tilt_arms
-        tx = ct * (ax1 * s1 + ax2 * s2 + ax3 * s3 + ax4 * s4)
-        ty = ct * (ay1 * s1 + ay2 * s2 + ay3 * s3 + ay4 * s4)
-        tz = self._cq * (s1 - s2 + s3 - s4)  # s = [1, -1, 1, -1]
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = d.xmat[self._vehicle].tolist()
-        fx, fy, fz = r02 * thrust, r12 * thrust, r22 * thrust
-        if self._drag:
+        if self._aero is not None:
+            fx, fy, fz, tx, ty, tz = self._aero_wrench(d, (r00, r01, r02, r10, r11, r12, r20, r21, r22))
+        else:
+            w1, w2, w3, w4 = (d.qvel[6:10] if self.config.rotor_bodies else d.act).tolist()
+            s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+            ct = self._ct
+            thrust = ct * (s1 + s2 + s3 + s4)
+            (ax1, ax2, ax3, ax4), (ay1, ay2, ay3, ay4) = self._tilt_arms
+            tx = ct * (ax1 * s1 + ax2 * s2 + ax3 * s3 + ax4 * s4)
+            ty = ct * (ay1 * s1 + ay2 * s2 + ay3 * s3 + ay4 * s4)
+            tz = self._cq * (s1 - s2 + s3 - s4)  # s = [1, -1, 1, -1]
+            fx, fy, fz = r02 * thrust, r12 * thrust, r22 * thrust
+        if self._drag and self._aero is None:
             vx, vy, vz = d.qvel[0:3].tolist()
             if self.wind is not None:  # the airspeed v - w
                 wx, wy, wz = self.wind(d.time)
@@ -216,6 +225,17 @@ class MujocoQuadrotor:
                 lo = self._load_dofs[0]
                 frc[lo : lo + 3] -= (cx, cy, cz)
         frc[0:6] += (fx, fy, fz, tx, ty, tz)
+
+    def _aero_wrench(self, d: mujoco.MjData, rot: tuple[float, ...]) -> tuple[float, ...]:
+        """(force inertial, torque body) of the rotor-aerodynamics law at this stage's state."""
+        wind = (0.0, 0.0, 0.0) if self.wind is None else self.wind(d.time)
+        force_b, torque_b = self._aero(d.qpos[3:7], d.qvel[0:3], wind, d.qvel[3:6], self._rotor_speeds(d), d.qpos[0:3])
+        bx, by, bz = force_b.full().ravel().tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        fx = r00 * bx + r01 * by + r02 * bz  # R f_B
+        fy = r10 * bx + r11 * by + r12 * bz
+        fz = r20 * bx + r21 * by + r22 * bz
+        return (fx, fy, fz, *torque_b.full().ravel().tolist())
 
     # --- Plant interface --------------------------------------------------------------------
     @property
