@@ -80,3 +80,19 @@ def test_heading_split_separates_a_body_tilt_from_a_yaw_about_body_z():
     assert yaw == pytest.approx([0.0, 0.1], abs=1e-12)
     assert tilt == pytest.approx([0.2, 0.0], abs=1e-12)
     assert zyx[0] > 0.05  # the reported heading error reads part of a pure tilt as yaw
+
+
+def test_the_vertical_top_grid_flies_each_vertical_ellipse_under_both_attitudes_and_all_three_controllers():
+    from testbed.app.controller_registry import make_controller
+    from testbed.app.studies.vertical_top import CONTROLLERS, TRIGGER_OFF, study_items, vertical_names
+    from testbed.harness.scenarios import get_scenario
+
+    names = vertical_names()
+    assert len(names) == 36 and all(n.startswith("ellipse_v_") for n in names)
+    items = study_items(names)
+    assert len(items) == 216 and len({i.id for i in items}) == 216
+    euler = [i for i in items if dict(i.params).get("reference.attitude") == "euler"]
+    assert len(euler) == 108 and {i.controller for i in euler} == set(CONTROLLERS)
+    # the trigger-off variant really removes the §4.4.1 trigger: no reduced error exceeds π
+    ctrl = make_controller(TRIGGER_OFF, get_scenario(names[0]))
+    assert ctrl.config.gains.flip_trigger_angle == pytest.approx(np.pi)
