@@ -35,8 +35,8 @@ derivative); its ``simulate`` samples it at the step's end, and so does this che
 
 Integrators: RotorPy's own ``Multirotor.step`` (``scipy.integrate.solve_ivp``, DOP853 at rtol =
 atol = 1e-12), and the twin's ODE by the same method per step: the two solve the same ODE, so the
-difference is the integrators' error on two codings of it (~1e-10 over a few seconds; the bounds
-in :data:`BOUNDS` leave a factor ~100).
+difference is the integrators' error on two codings of it (measured 1e-13 m over 2 s; the bounds
+in :data:`BOUNDS` are the tolerances' worst case, 1e-12 |x| per step).
 """
 
 from __future__ import annotations
@@ -57,8 +57,12 @@ from testbed.core.wind import OneMinusCosGust, Sinusoid, WindSettings, wind_fiel
 ROTORPY_VERSION = "3.0.0"
 INSTALL_HINT = f'pip install --no-deps "rotorpy=={ROTORPY_VERSION}" (docs/DEPENDENCIES.md#rotorpy)'
 
-# The largest agreement error accepted, per state group (units of GROUPS in fidelity.quadrotor).
-BOUNDS = {"position": 1e-7, "velocity": 1e-7, "attitude": 1e-7, "body rate": 1e-6, "rotor speed": 1e-6}
+# The largest RotorPy-vs-twin difference accepted, per state group (the units of fidelity.quadrotor's
+# GROUPS). Both sides run DOP853 at rtol = atol = 1e-12 on the same ODE, so each step adds at most
+# about 1e-12 |x| per state (|ζ| ~ 30 m, |ω| ~ 1300 rad/s) and K = 200 steps about 1e-8 m and 3e-7 rad/s;
+# measured: 1e-13 m and 1e-10 rad/s (`testbed fidelity rotorpy`). A wrong sign or coefficient moves the
+# trajectory by 0.1-10 m (the report's "effect" column).
+BOUNDS = {"position": 1e-8, "velocity": 1e-8, "attitude": 1e-9, "body rate": 1e-8, "rotor speed": 3e-7}
 
 # The check's deterministic air [m/s]: a 4 m/s head- and crosswind on a vehicle flying 3 m/s forward
 # (airspeed ~7 m/s), a 0.8 Hz sinusoid and a 1 - cos gust peaking at 2.5 m/s.
@@ -205,8 +209,8 @@ def command_schedule(params: QuadrotorParams, times: np.ndarray) -> np.ndarray:
     out = []
     for t in map(float, np.asarray(times, dtype=float)):
         dw = 0.04 * (t >= 0.2)
-        dw += 0.03 * roll * ((0.3 <= t < 0.45) - (0.45 <= t < 0.6))
-        dw += 0.03 * pitch * ((0.8 <= t < 0.95) - (0.95 <= t < 1.1))
+        dw += 0.015 * roll * ((0.3 <= t < 0.45) - (0.45 <= t < 0.6))
+        dw += 0.015 * pitch * ((0.8 <= t < 0.95) - (0.95 <= t < 1.1))
         dw += 0.05 * yaw * (t >= 1.3)
         out.append(w0 * (1.0 + dw))
     return np.clip(np.array(out), params.rotor_speed_min, params.rotor_speed_max)
@@ -469,12 +473,12 @@ def markdown(results: list[CaseResult], params: QuadrotorParams, duration: float
     lines += [
         f"| bound | {' | '.join(f'{BOUNDS[g]:.0e}' for g in groups)} | | |",
         "",
-        "The bound: both sides solve the same ODE by DOP853 at 1e-12, so they differ by the two "
-        "integrations' error on two codings of it (about 1e-10 m over a few seconds); the bound leaves a "
-        "factor of about 100. A wrong sign or coefficient mapping shows as the 'effect' of its term "
-        "(1e-3 m and more). RotorPy has no ground effect, no linear body drag and no rotor "
-        "gyroscopics: those are off on the twin here (checked in `testbed fidelity quadrotor` and "
-        "`tests/test_aero_*.py`).",
+        "The bound: both sides solve the same ODE by DOP853 at rtol = atol = 1e-12, so they differ by the "
+        "two integrations' error on two codings of it, at most about 1e-12 |x| per step and state "
+        f"(|position| ~ 30 m, |rotor speed| ~ 1300 rad/s, {int(round(duration / dt))} steps). A wrong sign or "
+        "coefficient mapping would show as the 'effect' of its term. RotorPy has no ground effect, no "
+        "linear body drag and no rotor gyroscopics: those are off on the twin here (they are checked in "
+        "`testbed fidelity quadrotor` and `tests/test_aero_*.py`).",
         "",
     ]
     return "\n".join(lines) + "\n"
