@@ -163,6 +163,10 @@ def _cmd_fidelity(args) -> int:
         report = run_quadrotor_fidelity(
             out, progress=True, **({} if args.duration is None else {"duration": args.duration})
         )
+    elif args.plant == "rotorpy":
+        from testbed.app.fidelity.rotorpy_check import run_rotorpy_check
+
+        report = run_rotorpy_check(out, progress=True, **({} if args.duration is None else {"duration": args.duration}))
     else:
         from testbed.app.fidelity.wing import run_wing_fidelity
 
@@ -455,13 +459,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE", default=None, help=SET_HELP)
     p.set_defaults(func=_cmd_view)
     p = add("fidelity", "open-loop physics-fidelity report: MuJoCo plant vs its analytic model")
-    p.add_argument("plant", choices=("quadrotor", "wing"))
+    p.add_argument("plant", choices=("quadrotor", "wing", "rotorpy"), help="rotorpy: the twin vs RotorPy's rotor aero")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument(
         "--duration",
         type=float,
         default=None,
-        help="seconds per open-loop run (default: 2 for the quadrotor, 10 for the wing)",
+        help="seconds per open-loop run (default: 2 for the quadrotor and rotorpy, 10 for the wing)",
     )
     p.set_defaults(func=_cmd_fidelity)
     p = add("render", "run a scenario and write a headless (OSMesa) video of it")
