@@ -14,6 +14,8 @@ is shared between the two axes, see :func:`~testbed.harness.scenarios.quadrotor.
 ``reference.attitude`` ("flatness" or "euler": how an ellipse's reference attitude is built,
 docs/MODEL.md#ellipses); ``start`` ("reference", "bounded" or "rest": the plant's initial state, see
 :meth:`~testbed.harness.scenarios.quadrotor.QuadrotorScenario.initial_state`);
+``aero.<term>`` (true/false: a rotor-aerodynamic term, ``aero.all`` every one,
+docs/MODEL.md#rotor-aerodynamics; the coefficients: ``plant.rotor_aero.<field>``);
 ``divergence_distance`` [m] (farther from the reference ends the run, ``ExitStatus.OFF_REFERENCE``;
 ``None`` never ends it); wing: ``freestream`` [m/s] (known to plant and controllers alike).
 
@@ -29,6 +31,7 @@ from numbers import Real
 from typing import Any
 
 from testbed.core import TestbedError, VehicleKind
+from testbed.core.rotor_aero import AERO_KEYS, set_aero
 
 PARAMETER_PREFIXES = ("plant", "controller")
 SENSOR_FIELDS = ("noise_std", "bias")  # the per-channel fields ``sensors.<channel>.<field>`` sets
@@ -99,6 +102,7 @@ def valid_override_names(scenario) -> list[str]:
         if getattr(scenario.reference, "check", True) is False:  # an ellipse
             names += ["reference.attitude"]
         names += list(leaves(scenario.wind, "wind"))
+        names += [f"aero.{key}" for key in AERO_KEYS]
         names += [f"sensors.{c.name}.{f}" for c in scenario.sensors.channels for f in SENSOR_FIELDS]
     else:
         names += ["freestream"]
@@ -135,6 +139,9 @@ def apply_overrides(scenario, overrides: Iterable[tuple[str, Any]]):
             scenario = scenario.with_(reference=_ellipse_attitude(scenario, value))
         elif scenario.kind is VehicleKind.QUADROTOR and name == "disturbance.reading":
             pulses["reading"] = str(value)
+        elif scenario.kind is VehicleKind.QUADROTOR and root == "aero":  # docs/MODEL.md#rotor-aerodynamics
+            aero = set_aero(scenario.model.rotor_aero, leaf, value)
+            scenario = scenario.with_(model=replace(scenario.model, rotor_aero=aero))
         elif root == "wind" and leaf:  # docs/MODEL.md#wind, both vehicles
             scenario = scenario.with_(wind=replace_nested(scenario.wind, leaf.split("."), value, name))
         elif scenario.kind is VehicleKind.QUADROTOR and name == "faults":

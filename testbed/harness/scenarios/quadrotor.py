@@ -16,6 +16,7 @@ import numpy as np
 from testbed.core import TestbedError, VehicleKind
 from testbed.core.quadrotor_model import HOVER_POSITION, hover_state
 from testbed.core.quadrotor_params import QuadrotorParams
+from testbed.core.rotor_aero import RotorAeroConfig
 from testbed.core.wind import CALM, WindSettings, wind_field
 from testbed.harness.disturbances import NO_WRENCH, Constant, Wrench
 from testbed.harness.faults import fault_dict
@@ -48,6 +49,43 @@ def hover_reference(
         jerk=zeros3,
         snap=zeros3,
         yaw=np.full(n, yaw),
+        yaw_rate=np.zeros(n),
+        yaw_acc=np.zeros(n),
+        params=params,
+    )
+
+
+TAKEOFF_WAYPOINTS = ((0.0, 0.05), (1.0, 0.05), (4.0, 1.0), (6.0, 1.0), (9.0, 0.15), (15.0, 0.15))  # (t [s], z [m])
+
+
+def takeoff_reference(*, params: QuadrotorParams = QuadrotorParams()):
+    """Lift off at z = 5 cm (hub height 0.79 R: the Cheeseman-Bennett ratio is 1.11 there), climb to
+    1 m, come down to hover at 15 cm (ratio 1.011), over x = y = 0, yaw 0: each move a 7th-order
+    smoothstep (zero velocity, acceleration and jerk at both ends), ``TAKEOFF_WAYPOINTS``."""
+    from testbed.harness.references.reference import Reference
+
+    t = np.arange(0.0, TAKEOFF_WAYPOINTS[-1][0] + 1e-9, 0.01)
+    z = np.zeros((5, t.size))  # z and its first four derivatives
+    for (t0, z0), (t1, z1) in zip(TAKEOFF_WAYPOINTS[:-1], TAKEOFF_WAYPOINTS[1:]):
+        inside = (t >= t0) & (t <= t1)
+        tau = (t[inside] - t0) / (t1 - t0)
+        # s(τ) = 35τ⁴ - 84τ⁵ + 70τ⁶ - 20τ⁷ and its derivatives in τ, scaled by (z1 - z0) / (t1 - t0)^k
+        s = np.polynomial.Polynomial([0, 0, 0, 0, 35, -84, 70, -20])
+        for k in range(5):
+            z[k, inside] = (z0 if k == 0 else 0.0) + (z1 - z0) * s.deriv(k)(tau) / (t1 - t0) ** k
+    n = t.size
+    flat = [np.zeros((n, 3)) for _ in range(5)]
+    for k in range(5):
+        flat[k][:, 2] = z[k]
+    return Reference.from_flat_outputs(
+        name="takeoff",
+        t=t,
+        position=flat[0],
+        velocity=flat[1],
+        acceleration=flat[2],
+        jerk=flat[3],
+        snap=flat[4],
+        yaw=np.zeros(n),
         yaw_rate=np.zeros(n),
         yaw_acc=np.zeros(n),
         params=params,
@@ -101,14 +139,23 @@ class QuadrotorScenario:
     def config(self) -> dict:
         """A JSON-able description saved with every result (both parameter sets)."""
 
-        def params(p: QuadrotorParams) -> dict:
-            return {**{k: v for k, v in p.__dict__.items() if k != "slung_load"}, "slung_load": p.slung_load.__dict__}
+        aero = self.model.rotor_aero.any  # recorded only where a term is on (older configs unchanged)
 
+        def params(p: QuadrotorParams) -> dict:
+            nested = ("slung_load", "rotor_aero")
+            own = {k: v for k, v in p.__dict__.items() if k not in nested}
+            return {
+                **own,
+                "slung_load": p.slung_load.__dict__,
+                **({"rotor_aero": p.rotor_aero.__dict__} if aero else {}),
+            }
+
+        model = {k: v for k, v in self.model.__dict__.items() if k != "rotor_aero"}
         return {
             "scenario": self.name,
             "vehicle": self.kind.value,
             "duration": self.duration,
-            "model": self.model.__dict__,
+            "model": {**model, **({"rotor_aero": self.model.rotor_aero.__dict__} if aero else {})},
             "plant_params": params(self.plant_params),
             "controller_params": params(self.controller_params),
             "sensors": repr(self.sensors),
@@ -200,7 +247,7 @@ class QuadrotorScenario:
 
 def register_builtin_scenarios(register: Callable[[QuadrotorScenario], object]) -> None:
     """Register the quadrotor's built-in scenarios with ``register`` (the registry calls this once,
-    on its first lookup; importing this module registers nothing): hover, RACE1-3 [_slung_load] and
+    on its first lookup; importing this module registers nothing): hover, take-off, RACE1-3 [_slung_load] and
     the 76 Table VIII ellipses."""
     _register_hover_scenarios(register)
     _register_thesis_scenarios(register)
@@ -226,6 +273,16 @@ def _register_hover_scenarios(register) -> None:
             model=QuadrotorModelConfig(slung_load=True),
             initial_offset=(1.0, 0.0, 0.0),
             tags=("basic", "slung_load"),
+        )
+    )
+    register(
+        QuadrotorScenario(
+            "takeoff",
+            "lift off 5 cm above the floor, climb to 1 m, hover 15 cm above it (ground effect on)",
+            TAKEOFF_WAYPOINTS[-1][0],
+            takeoff_reference,
+            model=QuadrotorModelConfig(rotor_aero=RotorAeroConfig(ground_effect=True)),
+            tags=("basic", "aero"),
         )
     )
     register(
