@@ -59,8 +59,8 @@ def test_the_quick_items_are_the_spec_and_the_builtins_on_the_same_fixed_cases_o
     plan = QUICK_PLAN
     n_mismatch = sum(map(len, plan.mismatch.values()))
     n_noise = sum(map(len, plan.noise.values()))  # the studies' nominal is the race1 run
-    expected = 6 + len(plan.table8_ellipses) * len(plan.table8_levels) + 4 + n_mismatch + n_noise
-    assert len(by_ctrl[DFBC]) == expected == 29
+    expected = 6 + len(plan.turbulence) + len(plan.table8_ellipses) * len(plan.table8_levels) + 4 + n_mismatch + n_noise
+    assert len(by_ctrl[DFBC]) == expected == 30
     # smaller than the studies' --sample, per controller
     assert n_mismatch + 1 < len(mismatch_study.sample_study().points) * len(mismatch_study.sample_study().scenarios)
     assert n_noise + 1 < len(noise_study.sample_study().points) * len(noise_study.sample_study().scenarios)

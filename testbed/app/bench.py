@@ -7,10 +7,11 @@ loosely coupled NMPC + INDI and the NMPC alone). Every case is an item of one sw
 first time any bench (or table, or study holding the same items) asks for them, and a bench of
 another spec flies only that spec's runs. The blocks and their fixed subsets:
 
-``--quick`` (:data:`QUICK_PLAN`, 29 distinct runs per controller, 484 s simulated):
+``--quick`` (:data:`QUICK_PLAN`, 30 distinct runs per controller, 498 s simulated):
 
 * RACE tracks: race1, race2, race3 with drag (Table VI) and race1-3_slung_load with the 3 N
-  load (Table VII): 6 runs;
+  load (Table VII): 6 runs; race1 in moderate Dryden turbulence (wind seed 1, the item of
+  `testbed study turbulence`, :func:`testbed.app.studies.turbulence.moderate_turbulence_params`): 1 run;
 * Table VIII sample: ellipse_h_n1_v15_a30 (fast, horizontal) and ellipse_v_n2_v5_a30 (slow,
   vertical) at the levels baseline, torque0.2 and force10: 6 runs, the items of
   ``testbed reproduce table8`` (:func:`testbed.app.thesis.reproduce.table_items`), so they are shared;
@@ -75,10 +76,12 @@ class BenchPlan:
     study_scenarios: tuple[str, ...] = ("race1",)
     noise_seeds: tuple[int, ...] = (0,)
     duration: float | None = None
+    turbulence: tuple[str, ...] = ()  # tracks flown again in moderate turbulence (the turbulence study's item)
 
 
 QUICK_PLAN = BenchPlan(
     "quick",
+    turbulence=("race1",),
     mismatch={
         **{a: (0.7, 1.3) for a in ("mass", "inertia", "thrust_coeff", "arm_length")},
         "motor_time_constant": (2.5,),
@@ -94,6 +97,7 @@ def _full_plan() -> BenchPlan:
 
     return BenchPlan(
         "full",
+        turbulence=("race1",),
         table8_ellipses=ellipse_sample(10),
         table8_levels=tuple(TABLE8_LEVELS),
         mismatch=dict(mismatch_study.SAMPLE_LEVELS),
@@ -131,6 +135,13 @@ def _level(params: tuple[tuple[str, object], ...]) -> str:
 
 def race_items(plan: BenchPlan, controllers: Sequence[str]) -> list[SweepItem]:
     return _with_duration([SweepItem(s, c) for s in plan.races for c in controllers], plan)
+
+
+def turbulence_items(plan: BenchPlan, controllers: Sequence[str]) -> list[SweepItem]:
+    from testbed.app.studies.turbulence import moderate_turbulence_params
+
+    wind = moderate_turbulence_params()
+    return _with_duration([SweepItem(s, c, wind) for s in plan.turbulence for c in controllers], plan)
 
 
 def table8_items(plan: BenchPlan, controllers: Sequence[str]) -> list[SweepItem]:
@@ -181,7 +192,8 @@ def bench_items(spec: str, plan: BenchPlan = QUICK_PLAN, builtins: Sequence[str]
     """Every distinct item of the bench of ``spec`` (and the built-ins), block by block, an item
     two blocks share (race1 is the studies' nominal) once."""
     ctrls = controllers_of(spec, builtins)
-    items = [*race_items(plan, ctrls), *table8_items(plan, ctrls), *stress_items(plan, ctrls)]
+    items = [*race_items(plan, ctrls), *turbulence_items(plan, ctrls), *table8_items(plan, ctrls)]
+    items += stress_items(plan, ctrls)
     for study in (mismatch_study_of(plan, ctrls), noise_study_of(plan, ctrls)):
         items += study.items() if study is not None else []
     return list({it.id: it for it in items}.values())
@@ -224,6 +236,10 @@ def races_markdown(plan: BenchPlan, ctrls: Sequence[str], rows: dict[str, dict])
     for scen in plan.races:
         cells_ = [_run_cell(rows.get(it.id)) for it in race_items(dataclasses.replace(plan, races=(scen,)), ctrls)]
         lines.append(f"| {scen} | " + " | ".join(cells_) + " |")
+    for scen in plan.turbulence:
+        items = turbulence_items(dataclasses.replace(plan, turbulence=(scen,)), ctrls)
+        cells_ = [_run_cell(rows.get(it.id)) for it in items]
+        lines.append(f"| {scen}, moderate turbulence | " + " | ".join(cells_) + " |")
     return lines
 
 
@@ -412,6 +428,7 @@ def _configuration(spec: str, plan: BenchPlan, ctrls: Sequence[str], workers, ba
         f"spec `{spec}`",
         f"controllers {', '.join(ctrls)}",
         f"races {', '.join(plan.races) or '-'}",
+        f"moderate turbulence (wind seed 1) on {', '.join(plan.turbulence) or '-'}",
         f"Table VIII {', '.join(plan.table8_ellipses) or '-'} x {', '.join(plan.table8_levels) or '-'}",
         f"stress {'-' if plan.stress is None else f'{len(plan.stress.items()) // len(plan.stress.controller)} cases'}",
         f"mismatch {plan.mismatch or '-'}",

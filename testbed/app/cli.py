@@ -348,6 +348,10 @@ def _cmd_study(args) -> int:
         from testbed.app.studies.protocol import run_protocol
 
         path = run_protocol(out, results, **common)
+    elif args.study == "turbulence":
+        from testbed.app.studies.turbulence import run_turbulence
+
+        path = run_turbulence(out, results, sample=args.sample, every=args.every, **common)
     else:
         from testbed.app.studies.noise import run_noise
 
@@ -548,13 +552,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("study", "ablation and robustness studies, resumable, reports under renders/")
     p.add_argument(
         "study",
-        choices=("race-gap", "mismatch", "noise", "protocol", "floors", "heading", "wing-setup"),
+        choices=("race-gap", "mismatch", "noise", "protocol", "floors", "heading", "wing-setup", "turbulence"),
         help="race-gap: which reading of the text explains the RACE gap; mismatch: plant vs controller parameters; "
         "noise: BMI088 IMU and Vicon noise and biases; protocol: the set-up's unknowns (error reading, ellipse "
         "start) chosen on the baseline controller, from the table stores of results/; floors: Table VIII's force "
         "levels with both tightening floors at 0.25-1.0 of the nominal bounds (912 runs); heading: ours' heading "
         "error split into tilt and yaw, and flown without the tilt priority's yaw give-up (10 runs); wing-setup: "
-        "Table III's start state and disturbance onset chosen on the wing NMPC, ours there, the 12 m/s flap test",
+        "Table III's start state and disturbance onset chosen on the wing NMPC, ours there, the 12 m/s flap test; "
+        "turbulence: every controller of both vehicles in MIL-F-8785C turbulence and 1 - cos gusts",
     )
     p.add_argument("--out", type=Path, default=None, help="report folder (default renders/<study>)")
     p.add_argument("--results", type=Path, default=None, help="result store (default results/<study>)")
@@ -562,7 +567,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--races-only", action="store_true", help="race-gap: RACE1-3 only, no Table VIII ellipses")
     p.add_argument("--every", type=int, default=10, help="every n-th of the 76 ellipses (1: all)")
     p.add_argument(
-        "--sample", action="store_true", help="mismatch/noise: the documented sample (RACE1 + 2 ellipses, fewer levels)"
+        "--sample",
+        action="store_true",
+        help="mismatch/noise: the documented sample (RACE1 + 2 ellipses, fewer levels); turbulence: RACE1 + 1 "
+        "ellipse, one wind seed",
     )
     p.add_argument("--report-only", action="store_true", help="rebuild the report from the store, run nothing")
     p.add_argument(

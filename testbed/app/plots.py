@@ -2,10 +2,13 @@
 
 Quadrotor: position against the reference, position error, body rates and rotor speeds (and the
 cable tension with a slung load). Wing: plunge, pitch and flap deflection against time.
+``annotated_heatmaps``: panels of annotated heat maps (a study's controller x condition grids).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -81,3 +84,73 @@ def plot_run(result, path: str | Path | None = None, *, reference=None):
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig
+
+
+@dataclass(frozen=True)
+class HeatmapPanel:
+    """One annotated heat map: ``values`` (rows, cols) coloured, ``texts`` (rows, cols) written in the
+    cells; NaN values are drawn blank (with their text). ``colorbar`` labels the panel's own scale
+    (``log``: a logarithmic one, for values > 0)."""
+
+    title: str
+    values: np.ndarray
+    texts: tuple[tuple[str, ...], ...]
+    rows: tuple[str, ...]
+    cols: tuple[str, ...]
+    colorbar: str
+    log: bool = True
+
+
+def annotated_heatmaps(
+    panels: Sequence[HeatmapPanel], path: str | Path, *, title: str, ncols: int = 2, cmap: str = "RdYlGn_r"
+) -> Path:
+    """``panels`` on a grid of ``ncols`` columns, each with its own colour bar, saved as a PNG at ``path``.
+
+    Cell text is black on light colours and white on dark ones (by the colour's luminance)."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    plt = pyplot()
+    if not panels:
+        raise ValueError("annotated_heatmaps: no panels to draw")
+    nrows = -(-len(panels) // ncols)
+    width = max(len(p.cols) for p in panels)
+    height = max(len(p.rows) for p in panels)
+    fig, axes = plt.subplots(
+        nrows,
+        ncols,
+        squeeze=False,
+        layout="constrained",
+        figsize=(ncols * (2.2 + 1.05 * width), nrows * (1.1 + 0.55 * height)),
+    )
+    colormap = plt.get_cmap(cmap)
+    for ax, panel in zip(axes.flat, panels):
+        values = np.asarray(panel.values, dtype=float)
+        if values.shape != (len(panel.rows), len(panel.cols)):
+            raise ValueError(f"panel '{panel.title}': values {values.shape} do not match the rows and columns")
+        finite = values[np.isfinite(values) & ((values > 0) if panel.log else True)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (1.0, 2.0)
+        hi = hi if hi > lo else lo * 1.01 + 1e-12
+        norm = LogNorm(vmin=lo, vmax=hi) if panel.log else Normalize(vmin=lo, vmax=hi)
+        shown = np.where(np.isfinite(values) & ((values > 0) if panel.log else True), values, np.nan)
+        im = ax.imshow(np.ma.masked_invalid(shown), cmap=colormap, norm=norm, aspect="auto")
+        for i in range(values.shape[0]):
+            for j in range(values.shape[1]):
+                v = shown[i, j]
+                r, g, b, _ = colormap(norm(v)) if np.isfinite(v) else (1.0, 1.0, 1.0, 1.0)
+                color = "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"
+                ax.text(j, i, panel.texts[i][j], ha="center", va="center", fontsize=7, color=color)
+        ax.set_xticks(range(len(panel.cols)), panel.cols, fontsize=7, rotation=30, ha="right")
+        ax.set_yticks(range(len(panel.rows)), panel.rows, fontsize=7)
+        ax.set_title(panel.title, fontsize=9)
+        bar = fig.colorbar(im, ax=ax, shrink=0.9, label=panel.colorbar)
+        if panel.log:  # a few plain labels, not matplotlib's powers of ten on a narrow range
+            bar.ax.minorticks_off()
+            ticks = np.geomspace(lo, hi, 4)
+            bar.set_ticks(ticks, labels=[f"{v:.3g}" for v in ticks])
+        bar.ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
