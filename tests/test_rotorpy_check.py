@@ -97,6 +97,16 @@ def test_trajectory_detects_a_wrong_coefficient():
     assert np.abs(xs_rp[:, :3] - xs_tw[:, :3]).max() > 1e3 * rc.BOUNDS["position"]
 
 
+def test_mujoco_and_twin_plants_agree_with_rotorpy_to_rk4_accuracy():
+    """1 s, all shared terms, constant wind: each plant (RK4, 2 ms) within twice the twin plant's own
+    RK4 error (against the exact twin) of RotorPy."""
+    result = rc.run_plants(PARAMS, duration=1.0)
+    assert set(result.errors) == {"MuJoCo", "twin plant"}
+    for plant in result.errors:
+        assert result.passes(plant), (plant, result.worst(plant))
+    assert 0 < result.rk4["position"].max() < 1e-6  # RK4's error is real and small
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("case", rc.CASES, ids=lambda c: c.name)
 def test_trajectory_agrees_per_term_over_two_seconds(case):

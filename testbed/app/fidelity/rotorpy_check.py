@@ -33,6 +33,11 @@ RotorPy's from its own profiles (``ConstantWind`` + ``SinusoidWind``, plus a 1 -
 ours from ``testbed.core.wind``. RotorPy holds the wind constant over each step (a state with zero
 derivative); its ``simulate`` samples it at the step's end, and so does this check, for both sides.
 
+The plants (:func:`run_plants`): MuJoCo (lumped rotors, the aero terms in its passive callback) and
+the twin plant, RK4 at 2 ms, against RotorPy in a constant wind, within twice RK4's own error.
+The body wrench (:func:`wrenches`): our one law against RotorPy's ``compute_body_wrench`` at random
+states, per term.
+
 Integrators: RotorPy's own ``Multirotor.step`` (``scipy.integrate.solve_ivp``, DOP853 at rtol =
 atol = 1e-12), and the twin's ODE by the same method per step: the two solve the same ODE, so the
 difference is the integrators' error on two codings of it (measured 1e-13 m over 2 s; the bounds
@@ -316,6 +321,12 @@ def wrenches(params: QuadrotorParams, terms, states: dict[str, np.ndarray], *, q
     return (np.array(f_ours), np.array(m_ours)), (np.array(f_rp), np.array(m_rp))
 
 
+def wrench_errors(params: QuadrotorParams, terms, n: int = 200, seed: int = 0) -> tuple[float, float]:
+    """The largest |force| [N] and |torque| [N m] difference, ours vs RotorPy's, at ``n`` random states."""
+    (f, m), (f_rp, m_rp) = wrenches(params, terms, random_states(n, seed))
+    return float(np.abs(f - f_rp).max()), float(np.abs(m - m_rp).max())
+
+
 # --- the cases and the report ------------------------------------------------------------
 @dataclass(frozen=True)
 class Case:
@@ -409,6 +420,70 @@ def run_case(
     )
 
 
+# --- the plants: MuJoCo and the twin plant (RK4 at 500 Hz) against RotorPy ------------------
+# A constant wind: RotorPy holds the wind over each step and the plants sample it at every RK4 stage,
+# so a varying wind would differ by that hold, not by the model.
+PLANT_WIND = WindSettings(mean=CHECK_WIND.mean)
+
+
+@dataclass
+class PlantResult:
+    """The plants against RotorPy, all shared aero terms on, the constant :data:`PLANT_WIND`."""
+
+    errors: dict[str, dict[str, np.ndarray]]  # plant name -> group -> (K + 1,): plant vs RotorPy
+    rk4: dict[str, np.ndarray]  # group -> (K + 1,): the twin plant's RK4 vs the exact (DOP853) twin
+
+    def worst(self, plant: str) -> dict[str, float]:
+        return {g: float(e.max()) for g, e in self.errors[plant].items()}
+
+    def passes(self, plant: str) -> bool:
+        """Within twice RK4's own error (measured on the twin) plus :data:`BOUNDS`."""
+        return all(self.worst(plant)[g] <= 2.0 * float(self.rk4[g].max()) + b for g, b in BOUNDS.items())
+
+
+def fly_plant(plant, x0: np.ndarray, commands: np.ndarray, substeps: int) -> np.ndarray:
+    """A Plant (``reset``, ``step(Command)``, ``state``) over ``commands`` (K, 4), each held for
+    ``substeps`` physics steps; the states at the command boundaries, (K + 1, 17)."""
+    from testbed.core import Command
+
+    plant.reset(np.asarray(x0, dtype=float))
+    xs = [plant.state[:17]]
+    for command in commands:
+        c = Command(np.array(command, dtype=float))
+        for _ in range(substeps):
+            plant.step(c)
+        xs.append(plant.state[:17])
+    return np.array(xs)
+
+
+def run_plants(params: QuadrotorParams = QuadrotorParams(), *, duration: float = 2.0, dt: float = 0.01) -> PlantResult:
+    """MuJoCo (lumped rotors, Sun et al.'s drag off, the aero terms on) and the twin plant, both RK4 at
+    their 2 ms, against RotorPy at ``dt`` (a multiple of 2 ms), in :data:`PLANT_WIND`."""
+    from testbed.app.fidelity.quadrotor import group_errors
+    from testbed.harness.plants.quadrotor_analytic import AnalyticQuadrotor
+    from testbed.harness.plants.quadrotor_mjcf import QuadrotorModelConfig
+    from testbed.harness.plants.quadrotor_mujoco import MujocoQuadrotor
+
+    times, x0, commands, _ = check_inputs(params, duration, dt, PLANT_WIND)
+    winds = np.tile(np.asarray(PLANT_WIND.mean, dtype=float), (len(commands), 1))
+    field = wind_field(PLANT_WIND, duration)
+    config = QuadrotorModelConfig(rotor_bodies=False, drag=False, rotor_aero=aero_config(), crash_height=None)
+    mujoco = MujocoQuadrotor(params, config, wind=field)
+    try:
+        substeps = int(round(dt / mujoco.dt))
+        if not abs(substeps * mujoco.dt - dt) < 1e-12:
+            raise TestbedError(f"the plants' check needs dt a multiple of the physics step {mujoco.dt} s, got {dt!r}")
+        xs_mj = fly_plant(mujoco, x0, commands, substeps)
+    finally:
+        mujoco.close()
+    twin = AnalyticQuadrotor(params, twin_features(), dt=dt / substeps, wind=field, crash_height=None)
+    xs_an = fly_plant(twin, x0, commands, substeps)
+    xs_rp = fly_rotorpy(params, aero_coefficients(params), x0, commands, winds, dt=dt)
+    xs_ex = fly_twin(params, twin_features(), x0, commands, winds, dt=dt)
+    errors = {"MuJoCo": group_errors(xs_mj, xs_rp), "twin plant": group_errors(xs_an, xs_rp)}
+    return PlantResult(errors, group_errors(xs_an, xs_ex))
+
+
 def run_rotorpy_check(
     out_dir: Path,
     *,
@@ -428,50 +503,75 @@ def run_rotorpy_check(
         run_case(c, params, duration=duration, dt=dt, baseline=baseline)
         for c in with_progress(CASES, "rotorpy", unit="case", enabled=progress)
     ]
+    plants = run_plants(params, duration=duration, dt=dt)
+    wrench = {c.name: wrench_errors(params, c.terms) for c in CASES}
     report = out_dir / "report.md"
-    report.write_text(markdown(results, params, duration, dt))
+    report.write_text(markdown(results, plants, wrench, params, duration, dt))
     return report
 
 
-def markdown(results: list[CaseResult], params: QuadrotorParams, duration: float, dt: float) -> str:
-    """The report: per case the largest RotorPy-vs-twin error and what the terms change."""
+def markdown(
+    results: list[CaseResult],
+    plants: PlantResult,
+    wrench: dict[str, tuple[float, float]],
+    params: QuadrotorParams,
+    duration: float,
+    dt: float,
+) -> str:
+    """The report: per case the body wrench at random states and the largest RotorPy-vs-twin error
+    along the flight with what the terms change; the plants against RotorPy."""
     from testbed.app.fidelity.quadrotor import GROUPS
     from testbed.harness.provenance import provenance
 
     meta = provenance()
     groups = list(BOUNDS)
+    header = " | ".join(f"{g} [{GROUPS[g][1]}]" for g in groups)
     coeffs = aero_coefficients(params)
-    speeds = np.concatenate([r.airspeed for r in results])
     lines = [
         "# Rotor aerodynamics: our twin vs RotorPy",
         "",
-        f"RotorPy {_rotorpy_version()} `Multirotor.step` (DOP853, rtol = atol = 1e-12) against the analytic "
-        f"twin's ODE (`full_dynamics`, DOP853 at the same tolerances), open loop, {duration:g} s at "
-        f"dt = {dt:g} s, the same rotor-speed commands (a collective step, roll and pitch doublets, a yaw "
-        "step) and the same wind (mean, sinusoid, 1 - cos gust), held over each step as RotorPy's "
-        f"simulator does. Start at {START_VELOCITY[0]:g} m/s forward; body airspeed "
-        f"{speeds.min():.1f}-{speeds.max():.1f} m/s. Commit `{meta['git_commit']}`, casadi "
-        f"{meta['versions']['casadi']}. Mapping and conventions: `testbed/app/fidelity/rotorpy_check.py`.",
+        f"RotorPy {_rotorpy_version()} (`rotorpy.vehicles.multirotor.Multirotor`) configured with our vehicle "
+        "and rotor-aero coefficients (the mapping: `testbed/app/fidelity/rotorpy_check.py`). Commit "
+        f"`{meta['git_commit']}`, casadi {meta['versions']['casadi']}, mujoco {meta['versions']['mujoco']}.",
         "",
-        "Coefficients (ours, RotorPy's names): "
+        "Coefficients (ours, by RotorPy's names): "
         + ", ".join(f"{k} = {v:.3g}" for k, v in coeffs.items())
         + f"; k_eta = c_t = {params.thrust_coeff:.3g}, k_m = c_q = {params.torque_coeff:.3g}, "
-        f"tau_m = {params.motor_time_constant:g} s.",
+        f"tau_m = {params.motor_time_constant:g} s, rotor_directions = s_i = {list(ROTOR_SPIN_SIGNS)}.",
         "",
-        "Each cell: the largest difference over the run (norm of the group; attitude as a rotation angle). "
-        "'effect': the twin with the case's terms against the twin without aero (what the terms change, "
-        "so that the agreement is not vacuous).",
+        "## The body wrench at 200 random states",
         "",
-        "| case | " + " | ".join(f"{g} [{GROUPS[g][1]}]" for g in groups) + " | effect: position [m] | pass |",
-        "|---|" + "---|" * (len(groups) + 2),
+        "Our one law (`rotor_aero_wrench`, Sun et al.'s drag off) against RotorPy's `compute_body_wrench` "
+        "(airspeeds to ~15 m/s, body rates to 5 rad/s, rotor speeds 600-1800 rad/s): the largest component "
+        "difference.",
+        "",
+        "| case | force [N] | torque [N m] |",
+        "|---|---|---|",
+        *(f"| {name} | {f:.1e} | {m:.1e} |" for name, (f, m) in wrench.items()),
+        "",
+        "## Open-loop flights",
+        "",
+        f"RotorPy's `Multirotor.step` (DOP853, rtol = atol = 1e-12) against the twin's ODE (`full_dynamics`, "
+        f"DOP853 at the same tolerances), {duration:g} s at dt = {dt:g} s, the same rotor-speed commands "
+        "(a collective step, roll and pitch doublets, a yaw step) and the same wind (mean, sinusoid, 1 - cos "
+        "gust; RotorPy's own profiles, ours from `testbed.core.wind`), held over each step as RotorPy's "
+        f"simulator does; start {START_VELOCITY[0]:g} m/s forward into a {abs(CHECK_WIND.mean[0]):g} m/s "
+        "headwind. Each cell: the largest difference over the run (norm of the group; attitude as a rotation "
+        "angle). 'effect': the twin with the case's terms against the twin without aero (what the terms "
+        "change: the agreement is not vacuous). Open loop, flapping pitches the vehicle over within about "
+        "0.6 s, so the flights cover tumbling too.",
+        "",
+        f"| case | {header} | airspeed [m/s] | effect: position [m] | pass |",
+        "|---|" + "---|" * (len(groups) + 3),
     ]
     for r in results:
         w = r.worst()
         effect = f"{r.effect['position'].max():.2e}" if r.case.terms else "-"
-        cells = " | ".join(f"{w[g]:.2e}" for g in groups)
-        lines.append(f"| {r.case.name} | {cells} | {effect} | {'yes' if r.passes() else '**no**'} |")
+        cells = " | ".join(f"{w[g]:.1e}" for g in groups)
+        speed = f"{r.airspeed.min():.1f}-{r.airspeed.max():.1f}"
+        lines.append(f"| {r.case.name} | {cells} | {speed} | {effect} | {'yes' if r.passes() else '**no**'} |")
     lines += [
-        f"| bound | {' | '.join(f'{BOUNDS[g]:.0e}' for g in groups)} | | |",
+        f"| bound | {' | '.join(f'{BOUNDS[g]:.0e}' for g in groups)} | | | |",
         "",
         "The bound: both sides solve the same ODE by DOP853 at rtol = atol = 1e-12, so they differ by the "
         "two integrations' error on two codings of it, at most about 1e-12 |x| per step and state "
@@ -480,7 +580,23 @@ def markdown(results: list[CaseResult], params: QuadrotorParams, duration: float
         "linear body drag and no rotor gyroscopics: those are off on the twin here (they are checked in "
         "`testbed fidelity quadrotor` and `tests/test_aero_*.py`).",
         "",
+        "## The plants against RotorPy",
+        "",
+        "MuJoCo (lumped rotors, all shared aero terms through the passive callback) and the twin plant, "
+        f"both RK4 at 2 ms, against RotorPy at dt = {dt:g} s, the same commands, {duration:g} s, in the "
+        f"constant wind {PLANT_WIND.mean} m/s (RotorPy holds the wind over each step, the plants sample it "
+        "at every RK4 stage: a varying wind would differ by that hold). Bound: twice RK4's own error (the "
+        "twin plant against the exact twin) plus the flights' bound.",
+        "",
+        f"| plant | {header} | pass |",
+        "|---|" + "---|" * (len(groups) + 1),
     ]
+    for name in plants.errors:
+        w = plants.worst(name)
+        cells = " | ".join(f"{w[g]:.1e}" for g in groups)
+        lines.append(f"| {name} vs RotorPy | {cells} | {'yes' if plants.passes(name) else '**no**'} |")
+    rk4 = " | ".join(f"{float(plants.rk4[g].max()):.1e}" for g in groups)
+    lines += [f"| RK4's own error (twin plant vs exact twin) | {rk4} | |", ""]
     return "\n".join(lines) + "\n"
 
 
