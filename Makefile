@@ -23,8 +23,9 @@ $(STAMP): pyproject.toml
 demo: setup
 	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m testbed demo
 
+# On every core (pytest-xdist): each test has its own run cache and temporary folders.
 test: setup lint
-	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m pytest -q
+	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m pytest -q -n auto
 
 # Style and likely bugs (configured in pyproject.toml); part of `make test`.
 lint: setup
@@ -33,7 +34,7 @@ lint: setup
 
 # Long studies, excluded from `make test` (pytest -m slow).
 test-slow: setup
-	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m pytest -q -m slow
+	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(PY) -m pytest -q -n auto -m slow
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
