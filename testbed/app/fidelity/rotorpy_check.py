@@ -193,6 +193,7 @@ def rotorpy_wind_profiles(settings: WindSettings) -> list:
     """The deterministic parts of ``settings`` (mean, sinusoid, 1 - cos gust) as RotorPy wind profiles."""
     if settings.turbulence != "none" or any(settings.step.amplitude):
         raise TestbedError("the RotorPy check's wind is a mean, a sinusoid and a 1 - cos gust (no step, no turbulence)")
+    _rotorpy()  # installed, or the one-line error with the install line
     from rotorpy.wind.default_winds import ConstantWind, SinusoidWind
 
     sine = settings.sine
