@@ -13,6 +13,11 @@ cases is the tilt-prioritised attitude law (55) giving up yaw first. Two things 
    |τ_ext| (``gains.normalise_to_disturbance=False``), and the yaw gain raised to the tilt gain
    (``gains.k_y=3.0`` = k_r, Table IV). If the priority were the cause, either would bring ours'
    heading down towards SOTA's.
+3. **Is it the tightened sets?** Ours' NMPC plans inside the residue-tightened rate and thrust sets
+   (45)-(46), whose floors bind in every solve (docs/FINDINGS.md F6), SOTA's inside the nominal
+   ones; a slower plan in yaw would show as a yaw error that INDI's gains cannot remove (it tracks
+   the plan). Ours is flown with both floors at the nominal bounds (no tightening left, as
+   ``testbed study floors`` at f = 1); if the sets were the cause, ours' yaw part would fall to SOTA's.
 
 Ours and SOTA are read from the Table VI / VII stores (`testbed reproduce table6|table7`).
 """
@@ -25,13 +30,14 @@ import numpy as np
 
 from controllers.indi.attitude import attitude_error, decompose_attitude_error
 from testbed.app.runs.sweep import SweepStore, item, read_summary, run_sweep
+from testbed.app.studies.floors import floor_controller
 from testbed.app.thesis.reproduce import OURS, SOTA
 from testbed.core import TestbedError
 from testbed.core.rotations import wrap_angle, yaw_from_quat
 from testbed.harness.results import RunResult
 
 TRACKS = ("race1", "race2", "race3", "race1_slung_load", "race2_slung_load")
-VARIANTS = (f"{OURS}[gains.normalise_to_disturbance=False]", f"{OURS}[gains.k_y=3.0]")
+VARIANTS = (f"{OURS}[gains.normalise_to_disturbance=False]", f"{OURS}[gains.k_y=3.0]", floor_controller(1.0))
 
 
 def split_attitude_errors(quat: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
