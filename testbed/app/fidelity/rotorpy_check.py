@@ -65,8 +65,8 @@ INSTALL_HINT = f'pip install --no-deps "rotorpy=={ROTORPY_VERSION}" (docs/DEPEND
 # The largest RotorPy-vs-twin difference accepted, per state group (the units of fidelity.quadrotor's
 # GROUPS). Both sides run DOP853 at rtol = atol = 1e-12 on the same ODE, so each step adds at most
 # about 1e-12 |x| per state (|ζ| ~ 30 m, |ω| ~ 1300 rad/s) and K = 200 steps about 1e-8 m and 3e-7 rad/s;
-# measured: 1e-13 m and 1e-10 rad/s (`testbed fidelity rotorpy`). A wrong sign or coefficient moves the
-# trajectory by 0.1-10 m (the report's "effect" column).
+# measured: 1e-13 m and 1e-10 rad/s (`testbed fidelity rotorpy`). Each term alone moves the vehicle by
+# 0.6-19 m in 2 s (the report's "effect" column), so a wrong sign or coefficient lands far above them.
 BOUNDS = {"position": 1e-8, "velocity": 1e-8, "attitude": 1e-9, "body rate": 1e-8, "rotor speed": 3e-7}
 
 # The check's deterministic air [m/s]: a 4 m/s head- and crosswind on a vehicle flying 3 m/s forward
@@ -88,6 +88,9 @@ def _rotorpy():
 
 
 # --- the mapping ------------------------------------------------------------------------------
+AERO_NAMES = ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z", "k_h", "k_flap")  # RotorPy's aero coefficients
+
+
 def rotorpy_params(params: QuadrotorParams, aero: dict[str, float] | None = None) -> dict:
     """RotorPy's ``quad_params`` for our vehicle; ``aero``: RotorPy's aero coefficients by its names
     (``c_Dx, c_Dy, c_Dz, k_d, k_z, k_h, k_flap``; missing ones are 0; :func:`aero_coefficients`)."""
@@ -117,7 +120,6 @@ def rotorpy_params(params: QuadrotorParams, aero: dict[str, float] | None = None
     }
 
 
-AERO_NAMES = ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z", "k_h", "k_flap")
 # Our switches (RotorAeroConfig) -> the RotorPy coefficients of that term (RotorPy has no ground effect).
 TERMS = {
     "h_force": ("k_d", "k_z"),
