@@ -11,7 +11,11 @@ The same open-loop rotor-speed command sequences run on MuJoCo and on the thesis
   changes) and against the analytic point-mass cable (how the two cable models agree);
 * ``wind``: lumped MuJoCo and the twin in the same deterministic wind (mean, sinusoid and a 1 - cos
   gust; drag on the airspeed, docs/MODEL.md#wind): integrator accuracy again, and against the twin in
-  still air (what the wind changes).
+  still air (what the wind changes);
+* ``rotor_aero``: the same in that wind with every rotor-aerodynamic term on (H-force, flapping,
+  translational lift, parasitic drag, ground effect; docs/MODEL.md#rotor-aerodynamics), and against the
+  twin with Sun et al.'s lumped drag only (what the terms change); ``ground_effect``: the same from 10 cm
+  above the floor, ground effect alone.
 
 Writes a markdown report with per-state errors and PNG plots under ``out_dir``.
 """
@@ -20,7 +24,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +33,7 @@ from testbed.core import Command
 from testbed.core.progress import with_progress
 from testbed.core.quadrotor_model import QuadFeatures, hover_state
 from testbed.core.quadrotor_params import QuadrotorParams
+from testbed.core.rotor_aero import RotorAeroConfig
 from testbed.core.wind import CALM, OneMinusCosGust, Sinusoid, WindSettings, wind_field
 from testbed.harness.plants.quadrotor_analytic import AnalyticQuadrotor, integrate_high_accuracy
 from testbed.harness.plants.quadrotor_mjcf import QuadrotorModelConfig
@@ -104,6 +109,7 @@ class Comparison:
     question: str
     wind: WindSettings = CALM  # the air MuJoCo flies in
     analytic_wind: WindSettings = CALM  # the air the twin flies in
+    start_height: float = 30.0  # m: where both start (room to fall; near the floor for the ground effect)
 
 
 def comparisons() -> list[Comparison]:
@@ -153,6 +159,29 @@ def comparisons() -> list[Comparison]:
             QuadFeatures(rotor_gyro=False),
             "what the wind changes (MuJoCo in the wind vs the twin in still air)",
             wind=FIDELITY_WIND,
+        ),
+        Comparison(
+            "rotor_aero",
+            replace(lumped, rotor_aero=RotorAeroConfig.all_on()),
+            QuadFeatures(rotor_gyro=False, rotor_aero=RotorAeroConfig.all_on()),
+            "lumped MuJoCo vs the twin, every rotor-aerodynamic term on, in the same deterministic wind: RK4 accuracy?",
+            wind=FIDELITY_WIND,
+            analytic_wind=FIDELITY_WIND,
+        ),
+        Comparison(
+            "rotor_aero_vs_lumped_drag",
+            replace(lumped, rotor_aero=RotorAeroConfig.all_on()),
+            QuadFeatures(rotor_gyro=False),
+            "what the rotor aerodynamics change (MuJoCo with them vs the twin with the lumped drag, same wind)",
+            wind=FIDELITY_WIND,
+            analytic_wind=FIDELITY_WIND,
+        ),
+        Comparison(
+            "ground_effect",
+            replace(lumped, rotor_aero=RotorAeroConfig(ground_effect=True), crash_height=None),
+            QuadFeatures(rotor_gyro=False, rotor_aero=RotorAeroConfig(ground_effect=True)),
+            "lumped MuJoCo vs the twin from 10 cm above the floor, ground effect on: integrator accuracy?",
+            start_height=0.1,
         ),
     ]
 
@@ -208,7 +237,7 @@ def run_comparison(
     mj = MujocoQuadrotor(params, comp.mujoco, wind=air(comp.wind))
     try:
         dt = mj.dt
-        x0_mj = hover_state(params, comp.mujoco.features(), position=(0.0, 0.0, 30.0))  # room to fall
+        x0_mj = hover_state(params, comp.mujoco.features(), position=(0.0, 0.0, comp.start_height))
         w0 = float(x0_mj[13])
         n = int(round(duration / dt))
         commands = np.array([SEQUENCES[sequence](k * dt, w0) for k in range(n)])
@@ -226,7 +255,7 @@ def run_comparison(
         mj.close()
     x0_an = x0_mj[: comp.analytic.state_dim]
     twin_wind = air(comp.analytic_wind)
-    twin = AnalyticQuadrotor(params, comp.analytic, dt=dt, wind=twin_wind)
+    twin = AnalyticQuadrotor(params, comp.analytic, dt=dt, wind=twin_wind, crash_height=comp.mujoco.crash_height)
     xs_an = _roll_out(twin, x0_an, commands)
     exact = None
     if with_exact:
@@ -253,7 +282,7 @@ def run_quadrotor_fidelity(
     cases = [(comp, seq) for comp in comparisons() for seq in sequences]
     for comp, seq in with_progress(cases, "fidelity", unit="run", enabled=progress):
         log.info("fidelity %s / %s", comp.name, seq)
-        with_exact = exact and comp.name in ("lumped", "wind")
+        with_exact = exact and comp.name in ("lumped", "wind", "rotor_aero")
         runs.append(run_comparison(comp, seq, params=params, duration=duration, with_exact=with_exact))
     figures = _plot(runs, out_dir)
     report = out_dir / "report.md"
@@ -352,6 +381,9 @@ def _findings(runs: list[SequenceRun]) -> list[str]:
     wind_pos, wind_rate = worst("wind", "position"), worst("wind", "body rate")
     wind_exact = max(r.exact_errors["position"].max() for r in runs if r.exact_errors and r.comparison == "wind")
     wind_effect = worst("wind_vs_still_air", "position")
+    aero_pos, aero_rate = worst("rotor_aero", "position"), worst("rotor_aero", "body rate")
+    aero_exact = max(r.exact_errors["position"].max() for r in runs if r.exact_errors and r.comparison == "rotor_aero")
+    aero_effect, ge_pos = worst("rotor_aero_vs_lumped_drag", "position"), worst("ground_effect", "position")
     return [
         f"- **Lumped**: MuJoCo and the twin differ by at most {lumped['position']:.1e} m in position, "
         f"{lumped['attitude']:.1e} rad in attitude and {lumped['body rate']:.1e} rad/s in body rate, which is "
@@ -375,4 +407,9 @@ def _findings(runs: list[SequenceRun]) -> list[str]:
         f"at most {wind_pos:.1e} m in position and {wind_rate:.1e} rad/s in body rate, within RK4's own error "
         f"against DOP853 ({wind_exact:.1e} m): the wind is sampled at the same RK4 stage times on both. The wind "
         f"itself moves the vehicle by up to {wind_effect:.2e} m from the still-air model in the same time.",
+        f"- **Rotor aerodynamics** (docs/MODEL.md#rotor-aerodynamics): with every term on, in the same wind, MuJoCo "
+        f"and the twin differ by at most {aero_pos:.1e} m in position and {aero_rate:.1e} rad/s in body rate "
+        f"(RK4 against DOP853: {aero_exact:.1e} m): both evaluate the one casadi law. The terms move the vehicle "
+        f"by up to {aero_effect:.2e} m from the lumped-drag model in the same time; from 10 cm above the floor, ground "
+        f"effect alone, MuJoCo and the twin agree to {ge_pos:.1e} m.",
     ]
