@@ -31,7 +31,7 @@ import numpy as np
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
 from testbed.core.quadrotor_model import HOVER_POSITION, hover_state
 from testbed.core.quadrotor_params import QuadrotorParams
-from testbed.core.rotor_aero import rotor_aero_wrench
+from testbed.core.rotor_aero import rotor_aero_wrench, stacked
 from testbed.core.wind import WindField
 from testbed.harness.disturbances import NO_WRENCH, Wrench
 from testbed.harness.plants import mujoco_callbacks, quadrotor_native
@@ -128,7 +128,8 @@ class MujocoQuadrotor:
         self._kd = tuple(p.drag_coeffs)
         self._kh = p.drag_quadratic
         self._drag = config.drag
-        self._aero = rotor_aero_wrench(p, config.rotor_aero, drag=config.drag) if config.rotor_aero.any else None
+        law = rotor_aero_wrench(p, config.rotor_aero, drag=config.drag) if config.rotor_aero.any else None
+        self._aero = None if law is None else stacked(law)
         self._floor = config.crash_height
         load = p.slung_load
         self._cable = (load.cable_length, load.stiffness, load.damping)
@@ -228,14 +229,16 @@ class MujocoQuadrotor:
 
     def _aero_wrench(self, d: mujoco.MjData, rot: tuple[float, ...]) -> tuple[float, ...]:
         """(force inertial, torque body) of the rotor-aerodynamics law at this stage's state."""
-        wind = (0.0, 0.0, 0.0) if self.wind is None else self.wind(d.time)
-        force_b, torque_b = self._aero(d.qpos[3:7], d.qvel[0:3], wind, d.qvel[3:6], self._rotor_speeds(d), d.qpos[0:3])
-        bx, by, bz = force_b.full().ravel().tolist()
+        wind = [0.0, 0.0, 0.0] if self.wind is None else list(self.wind(d.time))
+        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+        rotor = qvel[6:10] if self.config.rotor_bodies else d.act.tolist()
+        x = qpos[3:7] + qvel[0:3] + wind + qvel[3:6] + rotor + qpos[0:3]
+        bx, by, bz, tx, ty, tz = self._aero(x).nonzeros()
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
         fx = r00 * bx + r01 * by + r02 * bz  # R f_B
         fy = r10 * bx + r11 * by + r12 * bz
         fz = r20 * bx + r21 * by + r22 * bz
-        return (fx, fy, fz, *torque_b.full().ravel().tolist())
+        return fx, fy, fz, tx, ty, tz
 
     # --- Plant interface --------------------------------------------------------------------
     @property
