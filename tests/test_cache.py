@@ -62,6 +62,25 @@ def test_a_source_change_flies_again_and_the_old_entry_stays(tmp_path, monkeypat
     assert flown == []
 
 
+def test_after_a_source_change_the_report_still_shows_the_runs_the_folder_holds(tmp_path, monkeypatch):
+    legacy = tmp_path / "legacy"  # a pre-cache store (its runs name no key), adopted by a first sweep
+    (legacy / "runs").mkdir(parents=True)
+    sweep_mod.run_item(A[0]).save(legacy / "runs" / f"{A[0].id}.npz")
+    (legacy / "sweep.json").write_text(json.dumps({"name": "old", "items": []}))
+    _sweep(A[:2], legacy)
+    before = {r["id"]: r for r in read_summary(legacy)}
+    with monkeypatch.context() as m:  # a flown file changed: no current key is in the cache
+        m.setattr(sweep_mod, "source_hash", lambda: "0" * 64)
+        store = SweepStore(legacy, "report-only", A[:2])
+        assert store.done() == set()
+        store.write_summary()  # what `--report-only` does
+        assert {r["id"]: r for r in read_summary(legacy)} == before  # both runs, the adopted one too
+        shown = store.load(A[1])
+    np.testing.assert_array_equal(
+        shown.series["state"], RunResult.load(legacy / "runs" / f"{A[1].id}.npz").series["state"]
+    )
+
+
 def _fake_packages(root: Path) -> None:
     files = {
         "testbed/harness/loop.py": "x = 1\n",

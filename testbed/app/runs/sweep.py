@@ -171,14 +171,38 @@ class SweepStore:
         for stale in [*self.runs_dir.glob("*.partial.npz"), *self.runs_dir.glob(".*.tmp")]:  # killed mid-write
             stale.unlink(missing_ok=True)
         self.adopt()
+        self._write_view()
+
+    def _write_view(self) -> None:
+        shown = self.shown_keys()  # read before the view is rewritten: it keeps the keys of older runs
         doc = {
             "name": self.name,
-            "view": {"cache": str(self.cache.root), "keys": [self.key(it) for it in self.items]},
+            "view": {"cache": str(self.cache.root), "keys": [self.key(it) for it in self.items], "shown": shown},
             "items": [asdict(i) for i in self.items],
         }
         tmp = self.folder / f".sweep.json.{os.getpid()}.tmp"
         tmp.write_text(json.dumps(doc, indent=1, default=str))
         os.replace(tmp, self.folder / "sweep.json")
+
+    def shown_keys(self) -> dict[str, str]:
+        """Item id -> the cache key of the run this folder shows for it: the current key where the
+        cache holds it; else, for a run flown before a source change (``runs/<id>.npz`` an older
+        entry), the key the folder's view recorded or the run names. Items with no run are left out."""
+        recorded = self._recorded_keys()
+        out = {}
+        for it in self.items:
+            key = self.key(it)
+            if self.cache.has(key):
+                out[it.id] = key
+                continue
+            path = self.runs_dir / f"{it.id}.npz"
+            if not path.is_file():
+                continue
+            for older in (recorded.get(it.id), _run_meta(path)[0]):
+                if older and self.cache.has(older):
+                    out[it.id] = older
+                    break
+        return out
 
     def adopt(self) -> int:
         """Put into the cache the runs of ``runs/`` it lacks: in a store written before the cache
@@ -225,18 +249,35 @@ class SweepStore:
             if self.cache.has(self.key(it)):
                 link(self.cache.npz(self.key(it)), self.runs_dir / f"{it.id}.npz")
 
+    def _recorded_keys(self) -> dict[str, str]:
+        """Item id -> key, as the folder's ``sweep.json`` view last recorded them ({} for none)."""
+        try:
+            doc = json.loads((self.folder / "sweep.json").read_text())
+            view = doc["view"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return {}
+        out = {}
+        for recorded, key in zip(doc.get("items", ()), view.get("keys", ())):  # written by every view
+            it = _item_of(recorded)
+            if it is not None:
+                out[it.id] = key
+        out.update(view.get("shown", {}))
+        return out
+
     def load(self, sweep_item: SweepItem) -> RunResult:
-        return self.cache.load(self.key(sweep_item))
+        """The run this folder shows for ``sweep_item`` (:meth:`shown_keys`)."""
+        return self.cache.load(self.shown_keys().get(sweep_item.id, self.key(sweep_item)))
 
     def write_summary(self) -> Path:
         """``summary.csv`` from the cache entries' JSON (no run is loaded); a pre-cache store in
         the folder is adopted first."""
         if self.runs_dir.is_dir():
             self.adopt()
+        shown = self.shown_keys()
         rows = []
         for it in self.items:
-            key = self.key(it)
-            if not self.cache.has(key):
+            key = shown.get(it.id)
+            if key is None:
                 continue
             entry = self.cache.entry(key)
             row = {
