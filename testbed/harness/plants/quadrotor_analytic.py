@@ -2,7 +2,10 @@
 integrated with RK4 at the physics rate, behind the same Plant interface as the MuJoCo plant.
 
 With a wind field (:class:`testbed.core.wind.WindField`) the drag acts on the airspeed ``v - w``, the
-wind sampled at the RK4 stage times like the disturbance (docs/MODEL.md#wind).
+wind sampled at the RK4 stage times like the disturbance (docs/MODEL.md#wind). With rotor aerodynamics
+(``QuadFeatures.rotor_aero``) the ODE takes thrust, G1 torques and drag from the one law
+:func:`testbed.core.rotor_aero.rotor_aero_wrench` that the MuJoCo plant evaluates too
+(docs/MODEL.md#rotor-aerodynamics).
 
 A high-accuracy reference (:func:`integrate_high_accuracy`, DOP853 at tight tolerances with the
 command held over each physics step) is provided for tests and the fidelity report.
