@@ -344,6 +344,10 @@ def _cmd_study(args) -> int:
         from testbed.app.studies.wing_protocol import run_wing_setup
 
         path = run_wing_setup(out, results, **common)
+    elif args.study == "vertical-top":
+        from testbed.app.studies.vertical_top import run_vertical_top
+
+        path = run_vertical_top(out, results, **common)
     elif args.study == "protocol":
         from testbed.app.studies.protocol import run_protocol
 
@@ -552,14 +556,27 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("study", "ablation and robustness studies, resumable, reports under renders/")
     p.add_argument(
         "study",
-        choices=("race-gap", "mismatch", "noise", "protocol", "floors", "heading", "wing-setup", "turbulence"),
+        choices=(
+            "race-gap",
+            "mismatch",
+            "noise",
+            "protocol",
+            "floors",
+            "heading",
+            "wing-setup",
+            "turbulence",
+            "vertical-top",
+        ),
         help="race-gap: which reading of the text explains the RACE gap; mismatch: plant vs controller parameters; "
         "noise: BMI088 IMU and Vicon noise and biases; protocol: the set-up's unknowns (error reading, ellipse "
         "start) chosen on the baseline controller, from the table stores of results/; floors: Table VIII's force "
         "levels with both tightening floors at 0.25-1.0 of the nominal bounds (912 runs); heading: ours' heading "
-        "error split into tilt and yaw, and flown without the tilt priority's yaw give-up (10 runs); wing-setup: "
+        "error split into tilt and yaw, and flown without the tilt priority's yaw give-up or the tightening "
+        "(15 runs); wing-setup: "
         "Table III's start state and disturbance onset chosen on the wing NMPC, ours there, the 12 m/s flap test; "
-        "turbulence: every controller of both vehicles in MIL-F-8785C turbulence and 1 - cos gusts",
+        "turbulence: every controller of both vehicles in MIL-F-8785C turbulence and 1 - cos gusts; vertical-top: "
+        "the vertical ellipses' reference attitude over the top (flatness or the thesis' Euler construction) "
+        "chosen on SOTA, ours with and without the 90-degree trigger (216 runs)",
     )
     p.add_argument("--out", type=Path, default=None, help="report folder (default renders/<study>)")
     p.add_argument("--results", type=Path, default=None, help="result store (default results/<study>)")
