@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.core import Command, TestbedError
+from testbed.app.fidelity.quadrotor import SEQUENCES, roll_out
+from testbed.core import TestbedError
 from testbed.core.quadrotor_model import QuadFeatures
 from testbed.core.quadrotor_params import GRAVITY, QuadrotorParams
 from testbed.core.rotations import quat_from_axis_angle
@@ -45,17 +46,8 @@ def _start(plant):
 
 
 def _chirp(n, hover):
-    t = np.arange(n) * DT
-    return hover * (1.0 + 0.06 * np.sin(2 * np.pi * (0.5 + 2.0 * t)[:, None] * t[:, None] * [1.0, 1.3, 0.7, 1.1]))
-
-
-def _fly(plant, x0, commands):
-    plant.reset(x0)
-    states = [plant.state]
-    for w in commands:
-        plant.step(Command(w))
-        states.append(plant.state)
-    return np.array(states)
+    """The fidelity report's chirp: roll and pitch from 0.5 to 8.5 Hz about the hover speed [rad/s]."""
+    return np.array([SEQUENCES["chirp"](k * DT, hover[0]) for k in range(n)])
 
 
 @pytest.mark.parametrize("term", [*TERMS, "all"])
@@ -70,11 +62,11 @@ def test_mujoco_and_twin_agree_with_each_term_on_in_wind(term, plants):
     assert mj._native is None  # the compiled force model has no aerodynamics: the Python handler runs
     x0 = _start(mj)
     commands = _chirp(200, x0[13:17])
-    xs_mj = _fly(mj, x0, commands)
+    xs_mj = roll_out(mj, x0, commands)
     twin = AnalyticQuadrotor(P, config.features(), dt=DT, wind=field, crash_height=None)
-    xs_twin = _fly(twin, x0, commands)
+    xs_twin = roll_out(twin, x0, commands)
     np.testing.assert_allclose(xs_mj[:, :13], xs_twin[:, :13], rtol=0, atol=1e-9)
-    without = _fly(
+    without = roll_out(
         AnalyticQuadrotor(P, QuadFeatures(rotor_gyro=False), dt=DT, wind=field, crash_height=None), x0, commands
     )
     assert np.abs(without[:, :13] - xs_twin[:, :13]).max() > 1e-5
@@ -89,12 +81,12 @@ def test_high_fidelity_plant_runs_the_law_with_its_spinning_rotors(plants):
     plants.append(mj)
     x0 = _start(mj)
     commands = _chirp(200, x0[13:17])
-    xs_mj = _fly(mj, x0, commands)
+    xs_mj = roll_out(mj, x0, commands)
     assert mj.data.warning.number.sum() == 0
     err = {}
     for aero in (RotorAeroConfig(), RotorAeroConfig.all_on()):
         twin = AnalyticQuadrotor(P, QuadFeatures(rotor_aero=aero), dt=DT, wind=field, crash_height=None)
-        err[aero.any] = np.abs(_fly(twin, x0, commands)[:, :13] - xs_mj[:, :13]).max()
+        err[aero.any] = np.abs(roll_out(twin, x0, commands)[:, :13] - xs_mj[:, :13]).max()
     assert err[True] < 1e-3 < err[False]
 
 

@@ -209,7 +209,7 @@ def group_errors(xa: np.ndarray, xb: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def _roll_out(plant, x0: np.ndarray, commands: np.ndarray) -> np.ndarray:
+def roll_out(plant, x0: np.ndarray, commands: np.ndarray) -> np.ndarray:
     plant.reset(x0)
     xs = [plant.state]
     for w in commands:
@@ -256,7 +256,7 @@ def run_comparison(
     x0_an = x0_mj[: comp.analytic.state_dim]
     twin_wind = air(comp.analytic_wind)
     twin = AnalyticQuadrotor(params, comp.analytic, dt=dt, wind=twin_wind, crash_height=comp.mujoco.crash_height)
-    xs_an = _roll_out(twin, x0_an, commands)
+    xs_an = roll_out(twin, x0_an, commands)
     exact = None
     if with_exact:
         xs_ex = integrate_high_accuracy(params, comp.analytic, x0_an, commands, dt=dt, wind=twin_wind)
