@@ -12,8 +12,6 @@ from functools import cached_property
 
 import numpy as np
 
-from testbed.core.rotor_aero import RotorAeroParams
-
 GRAVITY = 9.81  # m/s^2, inertial z up
 ROTOR_X_SIGNS = np.array([1.0, 1.0, -1.0, -1.0])
 ROTOR_Y_SIGNS = np.array([1.0, -1.0, -1.0, 1.0])
@@ -54,6 +52,51 @@ class SlungLoadParams:
                 raise ValueError(f"SlungLoadParams.{name} must be >= 0, got {getattr(self, name)!r}")
         if len(self.hook_offset) != 3:
             raise ValueError("SlungLoadParams.hook_offset must be a 3-vector [m] in the body frame")
+
+
+@dataclass(frozen=True)
+class RotorAeroParams:
+    """Coefficients of the rotor aerodynamics (testbed/core/rotor_aero.py), SI units; sources in
+    docs/MODEL.md#rotor-aerodynamics.
+
+    ``None`` for ``k_d``, ``k_z``, ``k_h``: matched to the vehicle's lumped Sun et al. drag
+    (:meth:`resolve`), so that switching a per-rotor term on changes nothing at hover."""
+
+    k_d: float | None = None  # N/(m/s)/(rad/s), in-plane H-force; None: mean(k_dx, k_dy) / (4 ω_hover)
+    k_z: float | None = None  # N/(m/s)/(rad/s), induced-inflow (axial) H-force; None: k_dz / (4 ω_hover)
+    k_h: float | None = None  # N/(m/s)², translational lift per rotor; None: Sun et al.'s k_h / 4
+    k_flap: float = 5.0e-7  # N m/(m/s)/(rad/s), flapping moment per rotor (assumed, docs/MODEL.md)
+    parasitic: tuple[float, float, float] = (0.5e-2, 0.5e-2, 1.0e-2)  # N/(m/s)², c_Dx, c_Dy, c_Dz (RotorPy)
+    rotor_radius: float = 0.0635  # m, R (5-inch propeller, the MJCF's 0.064 m discs)
+    ground_effect_min_height: float = 0.5  # z/R below which η is held at η(0.5 R) = 4/3 (singular at R/4)
+
+    def __post_init__(self) -> None:
+        for name in ("k_d", "k_z", "k_h"):
+            value = getattr(self, name)
+            if value is not None and not value >= 0:
+                raise ValueError(f"RotorAeroParams.{name} must be >= 0 or None (matched to the drag), got {value!r}")
+        if not self.k_flap >= 0:
+            raise ValueError(f"RotorAeroParams.k_flap must be >= 0, got {self.k_flap!r}")
+        if len(self.parasitic) != 3 or not all(c >= 0 for c in self.parasitic):
+            raise ValueError(f"RotorAeroParams.parasitic must be three coefficients >= 0, got {self.parasitic!r}")
+        if not self.rotor_radius > 0:
+            raise ValueError(f"RotorAeroParams.rotor_radius must be > 0 m, got {self.rotor_radius!r}")
+        if not self.ground_effect_min_height > 0.25:
+            raise ValueError(
+                "RotorAeroParams.ground_effect_min_height must be > 0.25 (z/R; the ratio is singular at R/4), "
+                f"got {self.ground_effect_min_height!r}"
+            )
+
+    def resolve(self, vehicle: QuadrotorParams) -> tuple[float, float, float]:
+        """(k_d, k_z, k_h) for ``vehicle``, the ``None`` ones matched to its lumped drag: four H-forces
+        at hover speed ``ω_h`` equal the linear term (k_d = mean(k_dx, k_dy) / (4 ω_h), k_z = k_dz / (4 ω_h))
+        and four translational lifts the k_h term (k_h / 4)."""
+        kdx, kdy, kdz = vehicle.drag_coeffs
+        hover = 4.0 * vehicle.hover_rotor_speed
+        k_d = 0.5 * (kdx + kdy) / hover if self.k_d is None else self.k_d
+        k_z = kdz / hover if self.k_z is None else self.k_z
+        k_h = 0.25 * vehicle.drag_quadratic if self.k_h is None else self.k_h
+        return float(k_d), float(k_z), float(k_h)
 
 
 @dataclass(frozen=True)
