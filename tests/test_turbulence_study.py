@@ -72,11 +72,30 @@ def test_the_settled_response_is_the_rms_from_the_settling_time_on():
     x[:, 1] = np.where(t < 3.0, 0.5, 0.01 * np.sin(2 * np.pi * 2.0 * t))  # α [rad]: a transient, then 2 Hz
     x[:, 0] = np.where(t < 3.0, 0.1, 0.002)  # h [m]
     x[:, 4] = np.where(t < 1.0, -0.15, 0.03 * np.cos(2 * np.pi * t))  # β [rad]
-    alpha, h, h_dot, flap, peak = turb.settled_response(SimpleNamespace(series={"time": t, "state": x}))
+    limit = math.radians(10.0)
+    command = np.where((t >= 6.0) & (t < 7.0), -limit, 0.5 * limit)[:, None]  # on the bound 1 s of the last 5
+    command[:10] = np.nan  # before the controller's first update
+    run = SimpleNamespace(series={"time": t, "state": x, "command": command})
+    alpha, h, h_dot, flap, at_bound = turb.settled_response(run)
     assert alpha == pytest.approx(math.degrees(0.01 / math.sqrt(2)), rel=1e-3)  # 10 whole periods
     assert h == pytest.approx(0.002) and h_dot == 0.0
     assert flap == pytest.approx(math.degrees(0.03 / math.sqrt(2)), rel=1e-3)
-    assert peak == pytest.approx(math.degrees(0.15))
+    assert at_bound == pytest.approx(1.0 / 5.0, abs=1e-3)
+
+
+def test_the_gust_deviation_is_the_largest_distance_between_the_two_paths():
+    t = np.arange(0.0, 10.0, 2e-3)
+    still = np.zeros((t.size, 17))
+    still[:, 0] = 3.0 * t  # the path itself does not matter, only the difference
+    gusty = still.copy()
+    bump = 0.5 * (1 - np.cos(2 * np.pi * (t - 4.0) / 2.0)) * ((t >= 4.0) & (t <= 6.0))
+    gusty[:, 1] += 0.3 * bump
+    gusty[:, 2] -= 0.4 * bump  # peak 0.5 m at t = 5 s
+    deviation = turb.gust_deviation(
+        SimpleNamespace(series={"time": t[:4000], "state": gusty[:4000]}),  # ended at 8 s: the common time counts
+        SimpleNamespace(series={"time": t, "state": still}),
+    )
+    assert deviation == pytest.approx(0.5, rel=1e-6)
 
 
 def test_the_bench_row_is_the_studys_moderate_turbulence_item():

@@ -90,7 +90,8 @@ def plot_run(result, path: str | Path | None = None, *, reference=None):
 class HeatmapPanel:
     """One annotated heat map: ``values`` (rows, cols) coloured, ``texts`` (rows, cols) written in the
     cells; NaN values are drawn blank (with their text). ``colorbar`` labels the panel's own scale
-    (``log``: a logarithmic one, for values > 0)."""
+    (``log``: a logarithmic one, for values > 0), from ``vmin`` to ``vmax`` (None: the values' range;
+    values beyond them take the end colours)."""
 
     title: str
     values: np.ndarray
@@ -99,6 +100,8 @@ class HeatmapPanel:
     cols: tuple[str, ...]
     colorbar: str
     log: bool = True
+    vmin: float | None = None
+    vmax: float | None = None
 
 
 def annotated_heatmaps(
@@ -129,8 +132,9 @@ def annotated_heatmaps(
             raise ValueError(f"panel '{panel.title}': values {values.shape} do not match the rows and columns")
         finite = values[np.isfinite(values) & ((values > 0) if panel.log else True)]
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (1.0, 2.0)
+        lo, hi = panel.vmin if panel.vmin is not None else lo, panel.vmax if panel.vmax is not None else hi
         hi = hi if hi > lo else lo * 1.01 + 1e-12
-        norm = LogNorm(vmin=lo, vmax=hi) if panel.log else Normalize(vmin=lo, vmax=hi)
+        norm = LogNorm(vmin=lo, vmax=hi, clip=True) if panel.log else Normalize(vmin=lo, vmax=hi, clip=True)
         shown = np.where(np.isfinite(values) & ((values > 0) if panel.log else True), values, np.nan)
         im = ax.imshow(np.ma.masked_invalid(shown), cmap=colormap, norm=norm, aspect="auto")
         for i in range(values.shape[0]):

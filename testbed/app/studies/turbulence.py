@@ -32,7 +32,7 @@ Vehicles:
   sinusoid), the quasi-steady plant (the gust enters as the angle w/U; Küssner's lag is the
   unsteady plant's, not a scenario setting); metrics: RMSE of α, h, ḣ over the whole run (Table
   III's, the LCO suppression included) and from 3 s on (:data:`SETTLED`: the response to the air),
-  the flap's RMS from then on and its peak deflection (flap use), means over the seeds.
+  the flap's RMS and time on its 10° bound from then on (flap use), means over the seeds.
 
 `--sample`: RACE1 and one ellipse, one seed, both wing speeds (a few minutes); the full grid is
 :func:`full_grid` (counts in the report). Resumable: one sweep over the run cache
@@ -51,7 +51,9 @@ import numpy as np
 
 from testbed.app.runs.sweep import SweepItem, SweepStore, read_summary, run_sweep
 from testbed.core import TestbedError
+from testbed.core.quadrotor_model import POS
 from testbed.core.wind import ALTITUDE_FLOOR, WindSettings, low_altitude_scales
+from testbed.core.wing_params import FLAP_LIMIT_DEFAULT
 from testbed.harness.metrics import POSITION_ERROR_READINGS
 from testbed.harness.provenance import provenance, report_footer
 
@@ -244,13 +246,15 @@ class QuadCell:
     violations: int
     error: tuple[float, float]
     heading: float
+    deviation: float = float("nan")  # a gust's: the largest distance from the still-air flight [m] (gust_deviation)
 
 
 @dataclass(frozen=True)
 class WingCell:
     """A (speed, controller, condition): means over the finished seeds of the whole run's RMSE of α
     [deg], h [m], ḣ [m/s] (Table III's), of the same from :data:`SETTLED` s on (``settled_*``, the
-    response to the air once the LCO is suppressed), of the flap's RMS from then on and its peak |β| [deg]."""
+    response to the air once the LCO is suppressed), of the flap's RMS [deg] and of the fraction of time
+    its command sits on the bound |β_c| = 10° from then on (``flap_bound``)."""
 
     runs: int
     expected: int
@@ -262,7 +266,7 @@ class WingCell:
     settled_h: float
     settled_h_dot: float
     flap_rms: float
-    flap_max: float
+    flap_bound: float
 
 
 def _stat(values: list[float], how) -> float:
@@ -270,38 +274,47 @@ def _stat(values: list[float], how) -> float:
     return float(how(values)) if values else float("nan")
 
 
-def quad_cell(rows: list[dict], group: str, expected: int) -> QuadCell:
+def gust_deviation(result, still) -> float:
+    """The largest distance [m] between the positions of two runs of one scenario (a gust's and the
+    still air's, same controller) over the time both flew: the gust's own effect on the path."""
+    n = min(len(result.series["time"]), len(still.series["time"]))
+    a, b = np.asarray(result.series["state"])[:n, POS], np.asarray(still.series["state"])[:n, POS]
+    return float(np.max(np.linalg.norm(a - b, axis=1))) if n else float("nan")
+
+
+def quad_cell(rows: list[dict], group: str, expected: int, deviations: Sequence[float] = ()) -> QuadCell:
     fin = [r for r in rows if r["status"] == "finished"]
     ellipses = group == TABLE8
     how = np.median if ellipses else np.mean
     col = 1 if ellipses else 0  # RMSE (Table VIII) or the average error (Tables VI, VII)
     error = tuple(_stat([_num(r, keys[col]) for r in fin], how) for keys in POSITION_ERROR_READINGS.values())
     heading = _stat([_num(r, "avg_heading_error_deg") for r in fin], how)
-    return QuadCell(len(rows), expected, len(fin), sum(map(_violation, rows)), error, heading)
+    deviation = _stat(list(deviations), how)
+    return QuadCell(len(rows), expected, len(fin), sum(map(_violation, rows)), error, heading, deviation)
 
 
 SETTLED = 3.0  # s: in still air the LCO is suppressed by then (measured: |α| < 0.22°, |h| < 3.6 mm after 3 s)
 NO_SERIES = (float("nan"),) * 5
 
 
-def settled_response(result, *, since: float = SETTLED) -> tuple[float, float, float, float, float]:
-    """A wing run's RMS of α [deg], h [m], ḣ [m/s] and β [deg] over t >= ``since`` [s], and its peak
-    |β| [deg] over the whole run (state [h, α, ḣ, α̇, β])."""
+def settled_response(
+    result, *, since: float = SETTLED, flap_limit: float = FLAP_LIMIT_DEFAULT
+) -> tuple[float, float, float, float, float]:
+    """A wing run's RMS of α [deg], h [m], ḣ [m/s] and β [deg] over t >= ``since`` [s] (state
+    [h, α, ḣ, α̇, β]), and the fraction of those steps whose flap command |β_c| is on ``flap_limit`` [rad]."""
     t, x = np.asarray(result.series["time"]), np.asarray(result.series["state"])
-    tail = x[t >= since]
-    if not len(tail):
-        return (float("nan"),) * 4 + (float(np.degrees(np.max(np.abs(x[:, 4])))),)
+    tail = t >= since
+    if not tail.any():
+        return NO_SERIES
 
     def rms(v):
         return float(np.sqrt(np.mean(v**2)))
 
-    return (
-        float(np.degrees(rms(tail[:, 1]))),
-        rms(tail[:, 0]),
-        rms(tail[:, 2]),
-        float(np.degrees(rms(tail[:, 4]))),
-        float(np.degrees(np.max(np.abs(x[:, 4])))),
-    )
+    command = np.asarray(result.series["command"])[tail, 0]
+    command = command[np.isfinite(command)]
+    at_bound = float(np.mean(np.abs(command) >= (1.0 - 1e-6) * flap_limit)) if command.size else float("nan")
+    x = x[tail]
+    return float(np.degrees(rms(x[:, 1]))), rms(x[:, 0]), rms(x[:, 2]), float(np.degrees(rms(x[:, 4]))), at_bound
 
 
 def wing_cell(rows: list[dict], series: list[tuple[float, ...]], expected: int) -> WingCell:
@@ -330,17 +343,30 @@ def tables(grid: TurbulenceGrid, rows: Sequence[dict], store: SweepStore | None 
     from for their settled response (None: not loaded, NaN)."""
     by_id = {r["id"]: r for r in rows}
     groups: dict[tuple[str, str, str], list[Case]] = {}
+    still: dict[tuple[str, str], SweepItem] = {}
     for case in grid.cases():
         groups.setdefault((case.group, case.controller, case.condition), []).append(case)
+        if case.condition == STILL.name:
+            still[(case.item.scenario, case.controller)] = case.item
+    gusts = {c.name for c in grid.quad_conditions if not c.seeded and c.name != STILL.name}
     quad, wing = {}, {}
     for key, cases in groups.items():
         present = [c for c in cases if c.item.id in by_id]
         found = [by_id[c.item.id] for c in present]
         if cases[0].vehicle == "quadrotor":
-            quad[key] = quad_cell(found, key[0], len(cases))
+            deviations = []
+            if key[2] in gusts and store is not None:
+                deviations = [_deviation(store, c.item, still.get((c.item.scenario, c.controller))) for c in present]
+            quad[key] = quad_cell(found, key[0], len(cases), deviations)
         else:
             wing[key] = wing_cell(found, [_settled(store, c.item) for c in present], len(cases))
     return Tables(grid, quad, wing, by_id)
+
+
+def _deviation(store: SweepStore, it: SweepItem, still: SweepItem | None) -> float:
+    if still is None or not (store.cache.has(store.key(it)) and store.cache.has(store.key(still))):
+        return float("nan")
+    return gust_deviation(store.load(it), store.load(still))
 
 
 def _settled(store: SweepStore | None, it: SweepItem) -> tuple[float, ...]:
@@ -372,13 +398,13 @@ def quad_text(cell: QuadCell, still: QuadCell | None) -> str:
 
 
 def wing_text(cell: WingCell, *, settled: bool = False) -> str:
-    """``α° / h mm / ḣ m/s`` of the whole run, or (``settled``) from :data:`SETTLED` s on ``· β RMS / peak°``."""
+    """``α° / h mm / ḣ m/s`` of the whole run, or (``settled``) from :data:`SETTLED` s on ``· β RMS° / % at bound``."""
     if not cell.runs:
         return "not run"
     if settled:
         text = (
             f"{_f(cell.settled_alpha, '.2f')} / {_f(1e3 * cell.settled_h, '.1f')} / "
-            f"{_f(cell.settled_h_dot, '.3f')} · {_f(cell.flap_rms, '.2f')} / {_f(cell.flap_max, '.1f')}"
+            f"{_f(cell.settled_h_dot, '.3f')} · {_f(cell.flap_rms, '.2f')}° / {_f(100 * cell.flap_bound, '.0f')} %"
         )
     else:
         text = f"{_f(cell.alpha, '.2f')} / {_f(1e3 * cell.h, '.1f')} / {_f(cell.h_dot, '.3f')}"
@@ -391,7 +417,8 @@ def wing_text(cell: WingCell, *, settled: bool = False) -> str:
 
 def _group_title(group: str, grid: TurbulenceGrid) -> str:
     if group == TABLE8:
-        return f"Table VIII sample ({len(grid.ellipses)} ellipses, no force pulse)"
+        n = len(grid.ellipses)
+        return f"Table VIII sample ({n} ellipse{'s' if n != 1 else ''}, no force pulse)"
     return group.upper()
 
 
@@ -408,6 +435,10 @@ def _conditions_markdown(grid: TurbulenceGrid) -> list[str]:
             n = len(grid.seeds) if c.seeded else 1
             lines.append(f"| {vehicle} | {c.label} | {sets} | {n} |")
     return lines
+
+
+def _all_finished(cell: QuadCell) -> bool:
+    return cell.runs > 0 and cell.finished == cell.runs
 
 
 def summary_lines(t: Tables) -> list[str]:
@@ -436,13 +467,14 @@ def summary_lines(t: Tables) -> list[str]:
         parts = []
         for cond in grid.quad_conditions:
             vals = {c: t.quad[(g, c, cond.name)].error[0] for c in grid.quad_controllers}
-            vals = {c: v for c, v in vals.items() if np.isfinite(v) and t.quad[(g, c, cond.name)].violations == 0}
+            vals = {c: v for c, v in vals.items() if np.isfinite(v) and _all_finished(t.quad[(g, c, cond.name)])}
             if vals:
                 parts.append(f"{cond.label}: `{min(vals, key=vals.get)}`")
         if parts:
             best.append(f"- {_group_title(g, grid)}: " + "; ".join(parts))
     if best:
-        lines += ["Lowest position error (norm) without violations, per condition:", "", *best, ""]
+        lines += ["Lowest position error (norm) among the controllers that finished every run, per condition:", ""]
+        lines += [*best, ""]
     return lines
 
 
@@ -488,6 +520,19 @@ def report_markdown(t: Tables, *, commit_rows: Sequence[dict], figures: Sequence
             cells = [quad_text(t.quad[(g, ctrl, c.name)], still) for c in grid.quad_conditions]
             lines.append(f"| `{ctrl}` | " + " | ".join(cells) + " |")
         lines.append("")
+        gusts = [c for c in grid.quad_conditions if not c.seeded and c.name != STILL.name]
+        if gusts:
+            how = "median over the ellipses" if g == TABLE8 else "one run"
+            lines += [
+                f"Gust response ({how}): the largest distance [m] of the path from the same controller's still-air "
+                "path: "
+                + "; ".join(
+                    f"`{ctrl}` " + " / ".join(_f(t.quad[(g, ctrl, c.name)].deviation) for c in gusts)
+                    for ctrl in grid.quad_controllers
+                )
+                + f" ({' / '.join(c.label for c in gusts)}).",
+                "",
+            ]
     for u in grid.wing_speeds:
         conds = grid.wing_conditions(u)
         lines += [
@@ -506,8 +551,8 @@ def report_markdown(t: Tables, *, commit_rows: Sequence[dict], figures: Sequence
         lines += [
             "",
             f"From {SETTLED:g} s on (the response to the air once the LCO is suppressed; the gust starts at "
-            f"{GUST_START:g} s): RMS of α [deg] / h [mm] / ḣ [m/s] · flap RMS from {SETTLED:g} s / peak |β| over the "
-            "run [deg] (the command's bound is 10°).",
+            f"{GUST_START:g} s): RMS of α [deg] / h [mm] / ḣ [m/s] · flap RMS [deg] / the time its command is on "
+            "the 10° bound.",
             "",
             "| controller | " + " | ".join(c.label for c in conds) + " |",
             "|---|" + "---|" * len(conds),
@@ -522,38 +567,43 @@ def report_markdown(t: Tables, *, commit_rows: Sequence[dict], figures: Sequence
     return "\n".join(lines) + "\n"
 
 
+RATIO_CLIP = 2.0  # the quadrotor heat map's colour: × still air, 1 (green) to 2 and beyond (red)
+
+
 def _quad_panels(t: Tables, *, heading: bool = False):
+    """Position panels coloured by the norm error over the same controller's still air (linear, clipped
+    at :data:`RATIO_CLIP`), the value and the ratio written in; heading panels by the value (log)."""
     from testbed.app.plots import HeatmapPanel
 
     grid, panels = t.grid, []
+    has_still = STILL.name in [c.name for c in grid.quad_conditions]
     for g in grid.groups:
         values = np.full((len(grid.quad_controllers), len(grid.quad_conditions)), np.nan)
         texts = []
         for i, ctrl in enumerate(grid.quad_controllers):
-            still = t.quad[(g, ctrl, "still")] if "still" in [c.name for c in grid.quad_conditions] else None
+            base = t.quad[(g, ctrl, STILL.name)].error[0] if has_still else float("nan")
             row = []
             for j, cond in enumerate(grid.quad_conditions):
                 cell = t.quad[(g, ctrl, cond.name)]
                 v = cell.heading if heading else cell.error[0]
-                values[i, j] = v
                 text = _f(v, ".2f" if heading else ".3f")
-                if not heading and still is not None and cond.name != "still" and np.isfinite(v):
-                    text += f"\n×{v / still.error[0]:.2f}" if np.isfinite(still.error[0]) else ""
+                if heading:
+                    values[i, j] = v
+                elif np.isfinite(base) and np.isfinite(v):
+                    values[i, j] = v / base
+                    text += f"\n×{v / base:.2f}" if cond.name != STILL.name else ""
                 if cell.violations:
                     text += f"\n{cell.violations} viol."
                 row.append(text)
             texts.append(tuple(row))
-        what = "heading error [deg]" if heading else ("median RMSE [m]" if g == TABLE8 else "avg error [m]")
-        panels.append(
-            HeatmapPanel(
-                _group_title(g, grid),
-                values,
-                tuple(texts),
-                grid.quad_controllers,
-                tuple(c.label for c in grid.quad_conditions),
-                what,
-            )
-        )
+        if heading:
+            label, scale = "heading error [deg]", {}
+        else:
+            label = f"{'median RMSE' if g == TABLE8 else 'avg error'} / still air"
+            scale = {"log": False, "vmin": 1.0, "vmax": RATIO_CLIP}
+        conds = tuple(c.label for c in grid.quad_conditions)
+        title = _group_title(g, grid)
+        panels.append(HeatmapPanel(title, values, tuple(texts), grid.quad_controllers, conds, label, **scale))
     return panels
 
 
@@ -584,6 +634,7 @@ def _wing_panels(t: Tables):
                     grid.wing_controllers,
                     tuple(c.label for c in conds),
                     label,
+                    log=False,
                 )
             )
     return panels
@@ -595,7 +646,10 @@ def figures(t: Tables, out_dir: Path) -> list[Path]:
 
     out = []
     if t.grid.groups:
-        title = "Quadrotor in turbulence: position error (norm); × its still air; violation cases"
+        title = (
+            "Quadrotor in turbulence: position error (norm) [m] and × the same controller's still air (colour, "
+            f"clipped at ×{RATIO_CLIP:g}); violation cases"
+        )
         out.append(annotated_heatmaps(_quad_panels(t), out_dir / "turbulence_quadrotor.png", title=title))
         title = "Quadrotor in turbulence: average heading error [deg]"
         out.append(
