@@ -185,24 +185,31 @@ class TurbulenceGrid:
         extra = () if self.duration is None else (("duration", self.duration),)
         return SweepItem(scenario, controller, tuple(sorted(params + extra)))
 
-    def _runs(self, vehicle: str, group: str, scenario: str, controllers, conditions) -> list[Case]:
+    def _runs(self, vehicle: str, group: str, scenario: str, controllers, conditions, seeds) -> list[Case]:
+        """The runs of ``scenario`` under ``conditions``, the seeded ones with the wind ``seeds`` only."""
         out = []
         for cond in conditions:
-            for seed in self.seeds if cond.seeded else (None,):
+            for seed in seeds if cond.seeded else (None,):
                 for c in controllers:
                     params = cond.params(seed) if cond.seeded else cond.wind
                     out.append(Case(vehicle, group, c, cond.name, seed, self._item(scenario, c, params)))
         return out
 
     def cases(self) -> list[Case]:
-        """Every run, scenario-major (a sweep stopped part-way has whole tracks)."""
+        """Every run: the wing's, then the quadrotor's in rounds, the first with every condition once
+        (the first wind seed) on every scenario, then one round per further seed, so a sweep stopped
+        part-way has whole tables at fewer seeds."""
         out = []
-        for s in self.races:
-            out += self._runs("quadrotor", s, s, self.quad_controllers, self.quad_conditions)
-        for s in self.ellipses:
-            out += self._runs("quadrotor", TABLE8, s, self.quad_controllers, self.quad_conditions)
         for u in self.wing_speeds:
-            out += self._runs("wing", f"U{u}", f"wing_lco_{u}", self.wing_controllers, self.wing_conditions(u))
+            out += self._runs(
+                "wing", f"U{u}", f"wing_lco_{u}", self.wing_controllers, self.wing_conditions(u), self.seeds
+            )
+        for k, seed in enumerate(self.seeds):
+            conds = self.quad_conditions if k == 0 else tuple(c for c in self.quad_conditions if c.seeded)
+            for s in self.races:
+                out += self._runs("quadrotor", s, s, self.quad_controllers, conds, (seed,))
+            for s in self.ellipses:
+                out += self._runs("quadrotor", TABLE8, s, self.quad_controllers, conds, (seed,))
         return out
 
     def items(self) -> list[SweepItem]:
