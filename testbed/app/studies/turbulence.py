@@ -578,39 +578,49 @@ RATIO_CLIP = 2.0  # the quadrotor heat map's colour: × still air, 1 (green) to 
 
 
 def _quad_panels(t: Tables, *, heading: bool = False):
-    """Position panels coloured by the norm error over the same controller's still air (linear, clipped
-    at :data:`RATIO_CLIP`), the value and the ratio written in; heading panels by the value (log)."""
+    """Panels of the norm position error (or the heading error) coloured by its ratio to the same
+    controller's still air (linear, clipped at :data:`RATIO_CLIP`), the value and the ratio written in."""
     from testbed.app.plots import HeatmapPanel
 
     grid, panels = t.grid, []
     has_still = STILL.name in [c.name for c in grid.quad_conditions]
+
+    def value(cell: QuadCell) -> float:
+        return cell.heading if heading else cell.error[0]
+
     for g in grid.groups:
         values = np.full((len(grid.quad_controllers), len(grid.quad_conditions)), np.nan)
         texts = []
         for i, ctrl in enumerate(grid.quad_controllers):
-            base = t.quad[(g, ctrl, STILL.name)].error[0] if has_still else float("nan")
+            base = value(t.quad[(g, ctrl, STILL.name)]) if has_still else float("nan")
             row = []
             for j, cond in enumerate(grid.quad_conditions):
                 cell = t.quad[(g, ctrl, cond.name)]
-                v = cell.heading if heading else cell.error[0]
+                v = value(cell)
                 text = _f(v, ".2f" if heading else ".3f")
-                if heading:
-                    values[i, j] = v
-                elif np.isfinite(base) and np.isfinite(v):
+                if np.isfinite(base) and np.isfinite(v) and base > 0:
                     values[i, j] = v / base
                     text += f"\n×{v / base:.2f}" if cond.name != STILL.name else ""
                 if cell.violations:
                     text += f"\n{cell.violations} viol."
                 row.append(text)
             texts.append(tuple(row))
-        if heading:
-            label, scale = "heading error [deg]", {}
-        else:
-            label = f"{'median RMSE' if g == TABLE8 else 'avg error'} / still air"
-            scale = {"log": False, "vmin": 1.0, "vmax": RATIO_CLIP}
+        what = "heading" if heading else ("median RMSE" if g == TABLE8 else "avg error")
         conds = tuple(c.label for c in grid.quad_conditions)
         title = _group_title(g, grid)
-        panels.append(HeatmapPanel(title, values, tuple(texts), grid.quad_controllers, conds, label, **scale))
+        panels.append(
+            HeatmapPanel(
+                title,
+                values,
+                tuple(texts),
+                grid.quad_controllers,
+                conds,
+                f"{what} / still air",
+                log=False,
+                vmin=1.0,
+                vmax=RATIO_CLIP,
+            )
+        )
     return panels
 
 
@@ -658,7 +668,10 @@ def figures(t: Tables, out_dir: Path) -> list[Path]:
             f"clipped at ×{RATIO_CLIP:g}); violation cases"
         )
         out.append(annotated_heatmaps(_quad_panels(t), out_dir / "turbulence_quadrotor.png", title=title))
-        title = "Quadrotor in turbulence: average heading error [deg]"
+        title = (
+            "Quadrotor in turbulence: average heading error [deg] and × the same controller's still air (colour, "
+            f"clipped at ×{RATIO_CLIP:g}); violation cases"
+        )
         out.append(
             annotated_heatmaps(_quad_panels(t, heading=True), out_dir / "turbulence_quadrotor_heading.png", title=title)
         )
