@@ -76,7 +76,7 @@ def test_h_force_at_hover_equals_the_lumped_linear_term_it_replaces(drag_coeffs,
 
 def test_one_rotor_h_force_and_flapping_moments_by_hand():
     """Rotor 1 alone (r_1 = l (cos β, sin β, 0)), level, body airspeed along +x, then +y:
-    H_1 = -ω k_d v_1 at the hub, M_flap = -k_flap ω (v_1 × e_z); the torque is r_1 × (T e_z + H_1) + c_q ω² e_z + M."""
+    H_1 = -ω k_d v_1 at the hub, M_flap = k_flap ω (v_1 × e_z); the torque is r_1 × (T e_z + H_1) + c_q ω² e_z + M."""
     w = 1500.0
     rotor = np.array([w, 0.0, 0.0, 0.0])
     l, beta = P.arm_length, P.arm_angle
@@ -87,16 +87,16 @@ def test_one_rotor_h_force_and_flapping_moments_by_hand():
     yaw_reaction = P.torque_coeff * w**2  # s_1 = +1
     config = RotorAeroConfig(h_force=True, flapping=True)
     u = 4.0  # m/s
-    # airspeed +x: H = (-ω k_d u, 0, 0); r × H = (0, 0, -r_y H_x); v × e_z = (0, -u, 0) so M_flap = (0, +k_flap ω u, 0)
+    # airspeed +x: H = (-ω k_d u, 0, 0); r × H = (0, 0, -r_y H_x); v × e_z = (0, -u, 0) so M_flap = (0, -k_flap ω u, 0)
     force, torque = _wrench(P, config, LEVEL, np.array([u, 0, 0]), STILL, STILL, rotor, drag=False)
     np.testing.assert_allclose(force, [-w * k_d * u, 0.0, thrust], rtol=1e-12)
-    hand = [ry * thrust, -rx * thrust + k_flap * w * u, yaw_reaction + ry * w * k_d * u]
+    hand = [ry * thrust, -rx * thrust - k_flap * w * u, yaw_reaction + ry * w * k_d * u]
     np.testing.assert_allclose(torque, hand, rtol=1e-12)
-    assert torque[2] > yaw_reaction and torque[1] > -rx * thrust  # the signs, read off the hand result
-    # airspeed +y: H = (0, -ω k_d u, 0); r × H = (0, 0, r_x H_y); v × e_z = (u, 0, 0) so M_flap = (-k_flap ω u, 0, 0)
+    assert torque[2] > yaw_reaction and torque[1] < -rx * thrust  # flap-back: nose up, negative about y_B
+    # airspeed +y: H = (0, -ω k_d u, 0); r × H = (0, 0, r_x H_y); v × e_z = (u, 0, 0) so M_flap = (+k_flap ω u, 0, 0)
     force, torque = _wrench(P, config, LEVEL, np.array([0, u, 0]), STILL, STILL, rotor, drag=False)
     np.testing.assert_allclose(force, [0.0, -w * k_d * u, thrust], rtol=1e-12)
-    hand = [ry * thrust - k_flap * w * u, -rx * thrust, yaw_reaction - rx * w * k_d * u]
+    hand = [ry * thrust + k_flap * w * u, -rx * thrust, yaw_reaction - rx * w * k_d * u]
     np.testing.assert_allclose(torque, hand, rtol=1e-12)
     # a body rate alone gives each hub its own airspeed Ω × r: axial (k_z) for a roll rate at rotor 1
     p_rate = 2.0

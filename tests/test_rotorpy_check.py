@@ -62,7 +62,7 @@ def _mis_mapped(**changes) -> dict:
     [
         {"rotor_directions": -np.array([1.0, -1.0, 1.0, -1.0])},  # spin directions flipped
         {"k_m": 2 * PARAMS.torque_coeff},  # c_q -> k_m scaled
-        {"k_flap": -PARAMS.rotor_aero.k_flap},  # flapping sign
+        {"k_flap": PARAMS.rotor_aero.k_flap},  # RotorPy's printed sign taken for ours (flap-back is the opposite)
         {"k_z": PARAMS.rotor_aero.resolve(PARAMS)[0]},  # the in-plane k_d for the axial k_z
         {"c_Dx": PARAMS.rotor_aero.parasitic[1] * 2},  # one parasitic coefficient
         {"rotor_pos": {f"r{i + 1}": r * [1, -1, 1] for i, r in enumerate(PARAMS.rotor_positions)}},  # mirrored
@@ -83,7 +83,7 @@ def test_trajectory_agrees_with_all_terms_to_integrator_accuracy():
     for group, bound in rc.BOUNDS.items():
         assert result.worst()[group] <= bound, (group, result.worst())
     assert result.effect["position"].max() > 0.5
-    assert result.airspeed.min() > 4.0 and result.airspeed.max() > 7.0
+    assert result.airspeed.min() > 1.0 and result.airspeed.max() > 5.0  # the terms see the air throughout
 
 
 def test_trajectory_detects_a_wrong_coefficient():

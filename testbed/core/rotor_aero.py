@@ -15,7 +15,8 @@ rotor i at hub ``r_i`` (:attr:`QuadrotorParams.rotor_positions`), speed ``ω_i �
 * thrust ``T_i = (c_t ω_i² + k_h (v_ix² + v_iy²)) · η(h_i)`` along z_B, ``η`` the ground-effect ratio
   (Cheeseman & Bennett 1955) of the hub height ``h_i`` above the floor z = 0;
 * H-force at the hub ``H_i = -ω_i diag(k_d, k_d, k_z) v_i``;
-* flapping moment ``M_flap,i = -k_flap ω_i (v_i × e_z)``;
+* flapping moment ``M_flap,i = k_flap ω_i (v_i × e_z)``: flap-back, nose up into the relative wind (RotorPy
+  prints the opposite sign; its check runs it with -k_flap, docs/MODEL.md#rotor-aerodynamics);
 * parasitic drag at the CoM ``D = -|v_B| diag(c_Dx, c_Dy, c_Dz) v_B``;
 * torque ``Σ r_i × (T_i e_z + H_i) + Σ s_i c_q ω_i² e_z + Σ M_flap,i``.
 
@@ -164,7 +165,7 @@ def rotor_aero_wrench(vehicle: QuadrotorParams, config: RotorAeroConfig, *, drag
         force = force + f_i
         torque = torque + ca.cross(r, f_i) + float(yaw_lever[i]) * vehicle.thrust_coeff * w_i**2 * e_z
         if config.flapping:
-            torque = torque - aero.k_flap * w_i * ca.cross(v_i, e_z)
+            torque = torque + aero.k_flap * w_i * ca.cross(v_i, e_z)
     if config.parasitic_drag:
         c = aero.parasitic
         speed = ca.sqrt(ca.dot(v_body, v_body))

@@ -138,7 +138,9 @@ def aero_coefficients(params: QuadrotorParams, terms=tuple(TERMS)) -> dict[str, 
         raise TestbedError(f"unknown rotor-aero terms {sorted(unknown)} for the RotorPy check; use {tuple(TERMS)}")
     k_d, k_z, k_h = params.rotor_aero.resolve(params)
     c_dx, c_dy, c_dz = params.rotor_aero.parasitic
-    every = {"k_d": k_d, "k_z": k_z, "k_h": k_h, "k_flap": params.rotor_aero.k_flap}
+    # RotorPy's M_flap = -k_flap ω (v × e_z) pitches the nose down into the relative wind; ours is the
+    # flap-back moment, the opposite sign: the same law with RotorPy's coefficient negated
+    every = {"k_d": k_d, "k_z": k_z, "k_h": k_h, "k_flap": -params.rotor_aero.k_flap}
     every.update(c_Dx=c_dx, c_Dy=c_dy, c_Dz=c_dz)
     return {name: (every[name] if any(name in TERMS[t] for t in terms) else 0.0) for name in AERO_NAMES}
 
@@ -561,8 +563,8 @@ def markdown(
         f"simulator does; start {START_VELOCITY[0]:g} m/s forward into a {abs(CHECK_WIND.mean[0]):g} m/s "
         "headwind. Each cell: the largest difference over the run (norm of the group; attitude as a rotation "
         "angle). 'effect': the twin with the case's terms against the twin without aero (what the terms "
-        "change: the agreement is not vacuous). Open loop, flapping pitches the vehicle over within about "
-        "0.6 s, so the flights cover tumbling too.",
+        "change: the agreement is not vacuous). Open loop: no controller holds the attitude, so the flights "
+        "cover large attitudes too.",
         "",
         f"| case | {header} | airspeed [m/s] | effect: position [m] | pass |",
         "|---|" + "---|" * (len(groups) + 3),
