@@ -74,8 +74,9 @@ SCENARIO_HELP = "a registered name (testbed scenarios) or your own as package.mo
 SET_HELP = (
     "override a scenario setting, repeatable: plant.<field> changes the simulated vehicle, controller.<field> "
     "what the controllers believe (e.g. --set plant.mass=0.9 --set controller.mass=0.8); also duration, "
-    "model.<field>, sensors.noise, disturbance.force|torque, divergence_distance [m] or None (quadrotor), "
-    "freestream (wing)"
+    "model.<field>, sensors.noise, disturbance.force|torque, divergence_distance [m] or None, start, "
+    "reference.attitude (ellipses), aero.<term>|all=true (rotor aerodynamics) (quadrotor), freestream (wing), "
+    "wind.<field> (both: wind.turbulence=moderate, wind.seed=3; docs/MODEL.md#wind)"
 )
 
 
