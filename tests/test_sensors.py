@@ -35,19 +35,23 @@ def test_streaming_filter_equals_scipy_sosfilt(rng):
 
 
 @pytest.mark.parametrize("order", [2, 4])
-def test_compiled_filter_step_equals_the_python_loop_bit_for_bit(rng, monkeypatch, order):
+def test_compiled_filter_step_equals_scipy_sosfilt_fallback(rng, monkeypatch, order):
+    """The C step (the flights' path) against its fallback, scipy's own sosfilt carried sample by
+    sample: two implementations of one recursion. A wrong coefficient slot, a lost state update,
+    a state not followed across a reset or an output aliased to the filter's buffer fails here."""
     x = rng.standard_normal((300, 20)) + np.r_[np.zeros(19), 9.81]  # one channel far from zero
     compiled = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=order, dim=20)
     assert compiled._compiled is not None  # a C compiler is part of the set-up (make setup)
     monkeypatch.setenv("TESTBED_NATIVE_SENSORS", "0")
-    python = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=order, dim=20)
-    assert python._compiled is None
+    fallback = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=order, dim=20)
+    assert fallback._compiled is None
     for k, xi in enumerate(x):
         if k == 150:  # a reset starts a new state array: the compiled step must follow it
-            compiled.reset(), python.reset()
-        a, b = compiled(xi), python(xi)
-        np.testing.assert_array_equal(a, b)
+            compiled.reset(), fallback.reset()
+        np.testing.assert_allclose(compiled(xi), fallback(xi), rtol=1e-14, atol=1e-14)
     assert not np.shares_memory(compiled(x[0]), compiled(x[1]))  # each output its own array
+    with pytest.raises(ValueError, match=r"shape \(3,\); this filter takes \(20,\)"):
+        compiled(np.zeros(3))
 
 
 def test_filter_attenuates_above_cutoff():

@@ -89,8 +89,8 @@ def _with_corrupt_library(monkeypatch, module, loader, corrupt_so: Path):
         loader.cache_clear()
 
 
-def test_sensor_filter_falls_back_to_python(monkeypatch: pytest.MonkeyPatch, corrupt_so: Path):
-    from testbed.harness import sensor_filter
+def test_sensor_filter_falls_back_to_scipy(monkeypatch: pytest.MonkeyPatch, corrupt_so: Path):
+    from testbed.core import sos_filter as sensor_filter
     from testbed.harness.sensors import ButterworthFilter
 
     assert _with_corrupt_library(monkeypatch, sensor_filter, sensor_filter._library, corrupt_so) is None
@@ -100,11 +100,14 @@ def test_sensor_filter_falls_back_to_python(monkeypatch: pytest.MonkeyPatch, cor
     from scipy import signal
 
     filt = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=2, dim=3)
-    assert filt._compiled is None  # the Python loop runs, and filters as scipy does
+    assert filt._compiled is None  # scipy's sosfilt runs, sample by sample, and says so once
     x = np.random.default_rng(0).normal(size=(200, 3))
     zi = signal.sosfilt_zi(filt.sos)[:, :, None] * x[0]  # steady state of the first sample
     expected, _ = signal.sosfilt(filt.sos, x, axis=0, zi=zi)
-    np.testing.assert_allclose(np.array([filt(xi) for xi in x]), expected, rtol=0, atol=1e-12)
+    monkeypatch.setattr(sensor_filter, "_WARNED_SCIPY", False)
+    with pytest.warns(RuntimeWarning, match="runs on scipy.signal.sosfilt"):
+        got = np.array([filt(xi) for xi in x])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
 
 
 def test_indi_tick_falls_back_to_python(monkeypatch: pytest.MonkeyPatch, corrupt_so: Path):

@@ -25,6 +25,7 @@ import numpy as np
 
 from controllers.wing.problem import check_speed
 from testbed.core import Measurement, TestbedError, wing_model
+from testbed.core.sos_filter import ButterworthFilter
 from testbed.core.wing_params import WingParams
 
 
@@ -162,37 +163,6 @@ def flap_coupling(params: WingParams) -> np.ndarray:
     return np.array([m_e, p.flap_inertia_cg + m_e * (p.flap_hinge_offset + p.flap_cg_offset)])
 
 
-class _SosFilter:
-    """Streaming Butterworth low-pass (second-order sections), started at the steady state of the
-    first sample: the same filter the sensor suite applies to every channel."""
-
-    def __init__(self, *, cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> None:
-        if not 0 < cutoff_hz < sample_rate_hz / 2:
-            raise TestbedError(
-                f"flap-reaction filter cut-off {cutoff_hz:g} Hz must lie in (0, {sample_rate_hz / 2:g}) Hz; "
-                "set it to the sensor filter's cut-off"
-            )
-        from scipy import signal
-
-        self.sos = signal.butter(order, cutoff_hz, btype="low", fs=sample_rate_hz, output="sos")
-        self._zi = signal.sosfilt_zi(self.sos)
-        self._state: np.ndarray | None = None
-
-    def reset(self) -> None:
-        self._state = None
-
-    def __call__(self, x: float) -> float:
-        if self._state is None:
-            self._state = self._zi * x
-        y = float(x)
-        for z, (b0, b1, b2, _, a1, a2) in zip(self._state, self.sos):
-            out = b0 * y + z[0]
-            z[0] = b1 * y - a1 * out + z[1]
-            z[1] = b2 * y - a2 * out
-            y = out
-        return y
-
-
 class FlapReactionCorrection:
     """Removes the flap's inertial reaction from the accelerations INDI reads (not in the article;
     the test of the 12 m/s result, docs/results/wing_protocol.md).
@@ -212,7 +182,13 @@ class FlapReactionCorrection:
     def __init__(self, params: WingParams, *, cutoff_hz: float | None, sample_rate_hz: float) -> None:
         self.tau = params.servo_time_constant
         self.gain = np.linalg.solve(params.mass_matrix, flap_coupling(params))  # (2,) M⁻¹ m_qβ
-        self._filter = None if cutoff_hz is None else _SosFilter(cutoff_hz=cutoff_hz, sample_rate_hz=sample_rate_hz)
+        self._filter = (
+            None
+            if cutoff_hz is None
+            else ButterworthFilter(
+                cutoff_hz=cutoff_hz, sample_rate_hz=sample_rate_hz, dim=1, what="flap-reaction filter (the sensors')"
+            )
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -225,7 +201,7 @@ class FlapReactionCorrection:
         raw flap angle and the last command [rad]); ``None`` on the first sample (no difference yet,
         as :class:`RateDifferentiator`). Call it every INDI tick."""
         rate = (beta_c_prev - beta_raw) / self.tau
-        rate_f = rate if self._filter is None else self._filter(rate)
+        rate_f = rate if self._filter is None else float(self._filter(np.array([rate]))[0])
         last, self._last = self._last, (time, rate_f)
         if last is None or time <= last[0]:
             return None

@@ -23,9 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from testbed.core import Measurement, TestbedError
-from testbed.core.butterworth import lowpass_sos
+from testbed.core.sos_filter import ButterworthFilter
 from testbed.core.timing import steps_of_duration, steps_per_period
-from testbed.harness.sensor_filter import CompiledSections
 
 
 @dataclass(frozen=True)
@@ -59,45 +58,6 @@ class SensorSuiteConfig:
             for c in self.channels
         )
         return SensorSuiteConfig(chans, self.rate_hz, self.filter_cutoff_hz, self.filter_order)
-
-
-class ButterworthFilter:
-    """Streaming Butterworth low-pass on a vector signal (second-order sections, DF-II T).
-
-    Designed with ``scipy.signal.butter``; the state starts at the steady state of the first
-    sample so a constant input passes without a start-up transient.
-    """
-
-    def __init__(self, *, cutoff_hz: float, sample_rate_hz: float, order: int = 2, dim: int) -> None:
-        if not 0 < cutoff_hz < sample_rate_hz / 2:
-            raise TestbedError(
-                f"filter cut-off {cutoff_hz:g} Hz must lie in (0, {sample_rate_hz / 2:g}) Hz "
-                f"(below Nyquist of the {sample_rate_hz:g} Hz measurement rate)"
-            )
-        # scipy.signal.butter / sosfilt_zi, memoised: a flight does not import scipy.signal (~0.5-1.5 s)
-        self.sos, self._zi_unit = lowpass_sos(order, cutoff_hz, sample_rate_hz)  # zi: (n_sections, 2), unit step
-        self._sections = [tuple(float(c) for c in sec) for sec in self.sos]  # Python floats: cheaper per sample
-        self._state: np.ndarray | None = None
-        self.dim = dim
-        self._compiled = CompiledSections.build(self.sos, dim)  # None: the Python loop below
-
-    def reset(self) -> None:
-        self._state = None
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Filter one sample x of shape (dim,), return the filtered sample."""
-        x = np.asarray(x, dtype=float)
-        if self._state is None:
-            self._state = self._zi_unit[:, :, None] * x[None, None, :]
-        if self._compiled is not None and x.shape == (self.dim,):
-            return self._compiled.step(self._state, x)
-        y = x
-        for z, (b0, b1, b2, _, a1, a2) in zip(self._state, self._sections):
-            out = b0 * y + z[0]
-            z[0] = b1 * y - a1 * out + z[1]
-            z[1] = b2 * y - a2 * out
-            y = out
-        return y
 
 
 @dataclass

@@ -1,7 +1,7 @@
 /* One sample of a cascade of second-order sections (direct form II transposed) on a vector
- * signal: the sensor suite's Butterworth filter (testbed/harness/sensors.py, ButterworthFilter),
- * the same operations in the same order as its Python loop, so the same bits (built with
- * -ffp-contract=off: no fused multiply-adds).
+ * signal: the step of the streaming Butterworth filter (testbed/core/sos_filter.py,
+ * ButterworthFilter), the one source of its arithmetic; the same recursion, in the same order, as
+ * scipy.signal.sosfilt, its fallback (built with -ffp-contract=off: no fused multiply-adds).
  *
  * coef: n_sections x 6 (b0, b1, b2, a0 = 1, a1, a2); state: n_sections x 2 x dim (z0, z1 per
  * section, updated in place); x: the input sample (dim); y: the output sample (dim). */
