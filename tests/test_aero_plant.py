@@ -90,9 +90,10 @@ def test_high_fidelity_plant_runs_the_law_with_its_spinning_rotors(plants):
     assert err[True] < 1e-3 < err[False]
 
 
-def test_default_plant_forces_are_unchanged_bit_for_bit(plants, monkeypatch, rng):
-    """Aero off (the default) the plant runs the force model it had: the compiled one where a C compiler is
-    found, and the Python handler (restructured for the law) gives the same generalised forces bit for bit."""
+def test_default_plant_forces_agree_on_both_sources(plants, monkeypatch, rng):
+    """Aero off (the default, or a config with every term off) the plant runs the compiled force model where
+    a C compiler is found, and the casadi law with every term off gives the same generalised forces to
+    rounding (the law's "all off equals G1 c_t ω² plus Sun et al.'s drag" claim, in a wind)."""
     if quadrotor_native.library() is None:
         pytest.skip("no C compiler: nothing compiled to compare the Python handler with")
     field = wind_field(WindSettings(turbulence="moderate", seed=2, mean=(2.0, 1.0, 0.0)), 1.0)
@@ -102,7 +103,7 @@ def test_default_plant_forces_are_unchanged_bit_for_bit(plants, monkeypatch, rng
         python = MujocoQuadrotor(P, config, wind=field)
         monkeypatch.delenv("TESTBED_NATIVE_PLANT")
         plants += [native, python]
-        assert native._aero is None and native._native is not None and python._native is None
+        assert not native._aero_on and native._native is not None and python._compiled is None
         for _ in range(4):
             x = native.hover_state()
             x[3:6], x[6:10] = rng.normal(0, 5, 3), quat_from_axis_angle(rng.standard_normal(3), rng.uniform(0, 2))
@@ -110,7 +111,7 @@ def test_default_plant_forces_are_unchanged_bit_for_bit(plants, monkeypatch, rng
             time = float(rng.uniform(0, 1))
             for plant in (native, python):
                 plant.set_state(x, time=time)
-            np.testing.assert_array_equal(native.data.qfrc_passive, python.data.qfrc_passive)
+            np.testing.assert_allclose(native.data.qfrc_passive, python.data.qfrc_passive, rtol=1e-12, atol=1e-10)
 
 
 def test_takeoff_scenario_lifts_off_in_ground_effect():

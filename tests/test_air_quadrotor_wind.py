@@ -108,17 +108,19 @@ def test_mujoco_and_twin_agree_under_a_deterministic_wind_to_integrator_accuracy
 
 
 @pytest.mark.skipif(quadrotor_native.library() is None, reason="no C compiler: the Python path runs")
-def test_compiled_and_python_force_models_are_bit_identical_in_turbulence(plants, monkeypatch):
+def test_compiled_force_model_and_the_casadi_laws_agree_in_turbulence(plants, monkeypatch):
+    """The C reads the wind's samples with its own interpolation, the casadi laws the WindField: the
+    flights agree to rounding (a drag on the ground speed in either would move them by ~1e-3 m)."""
     field = wind_field(WindSettings(turbulence="severe", seed=5, mean=(2.0, 0.0, 0.0)), 1.0)
     config = QuadrotorModelConfig()
     native = MujocoQuadrotor(P, config, wind=field)
     monkeypatch.setenv("TESTBED_NATIVE_PLANT", "0")
     python = MujocoQuadrotor(P, config, wind=field)
     plants += [native, python]
-    assert native._native is not None and python._native is None
+    assert native._native is not None and python._compiled is None
     x0 = native.hover_state()
     commands = _chirp(400, native.dt, x0[13:17])
-    np.testing.assert_array_equal(_fly(native, x0, commands), _fly(python, x0, commands))
+    np.testing.assert_allclose(_fly(native, x0, commands), _fly(python, x0, commands), rtol=1e-12, atol=1e-10)
 
 
 def test_wind_is_a_scenario_setting_logged_and_reproducible():

@@ -1,7 +1,10 @@
-"""The compiled force model of the MuJoCo quadrotor (quadrotor_passive.c) against the Python handler.
+"""The compiled force model of the MuJoCo quadrotor (quadrotor_passive.c) against the analytic twin's
+casadi laws, the plant's other source where the C is not built (``MujocoQuadrotor._law_forces``).
 
-Tolerance: none. The C code repeats the Python handler's scalar arithmetic operation by operation
-(no fused multiply-adds), so the generalised forces, and therefore whole flights, are bit-identical.
+Two independent sources of one model (hand-written C; casadi's rotor_aero_wrench and cable law, the
+cable applied by ``mj_applyFT``), so the tolerance is rounding: 1e-12 relative on the generalised
+forces. A wrong coefficient slot, a drag on the ground speed instead of the airspeed, a lost cable
+torque or a mis-signed disturbance in either fails here; flights agree to the growth of that rounding.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ PULSES = Wrench(force=OneMinusCosPulse(2.0, (1.0, 0.0, -1.0), 0.5, 3.0), torque=
         (LOAD, QuadrotorModelConfig(slung_load=True), Wrench(torque=Constant((0.01, -0.02, 0.03)))),
     ],
 )
-def test_compiled_forces_are_the_python_handlers_bits(params, config, wrench):
+def test_compiled_forces_equal_the_casadi_laws(params, config, wrench):
     plant = MujocoQuadrotor(params, config) if wrench is None else MujocoQuadrotor(params, config, disturbance=wrench)
     try:
         assert plant._native is not None
@@ -65,14 +68,17 @@ def test_compiled_forces_are_the_python_handlers_bits(params, config, wrench):
             mujoco.mj_fwdVelocity(m, d)  # the native handler runs here (the callback)
             native = d.qfrc_passive.copy()
             tension = plant._native.tension
-            d.qfrc_passive[:] = native  # restore MuJoCo's own passive forces, then the Python handler on top
             mujoco.set_mjcb_passive(None)
             mujoco.mj_fwdVelocity(m, d)  # MuJoCo's own passive forces only
-            plant._passive(m, d)  # the Python reference on top
+            own = d.qfrc_passive.copy()
+            plant._law_forces(m, d)  # the casadi laws on top
+            if wrench is not None:
+                f, tau = wrench(d.time)
+                d.qfrc_passive[0:6] += np.r_[f, tau]
             mujoco_callbacks._install()
-            np.testing.assert_array_equal(d.qfrc_passive, native)
+            np.testing.assert_allclose(d.qfrc_passive - own, native - own, rtol=1e-12, atol=1e-10)
             if config.slung_load:
-                assert plant.cable_tension == tension
+                assert plant.cable_tension == pytest.approx(tension, rel=1e-12, abs=1e-12)
                 taut += tension > 0
         assert not config.slung_load or 20 < taut < 180
     finally:
@@ -92,22 +98,22 @@ def _flight(plant, steps=600):
     return np.array(states), np.array(logs)
 
 
-def test_flights_are_bit_identical_with_both_plants_in_one_process(monkeypatch):
-    """A native and a Python plant side by side: the Python dispatcher runs, and hands the native
-    plant to the C force model."""
+def test_flights_agree_with_both_plants_in_one_process(monkeypatch):
+    """A native plant and one on the casadi laws side by side: the Python dispatcher runs, and hands
+    the native plant to the C force model; the flights agree to the growth of rounding."""
     config, params = QuadrotorModelConfig(slung_load=True), QuadrotorParams()
     native = MujocoQuadrotor(params, config)
     monkeypatch.setenv("TESTBED_NATIVE_PLANT", "0")
-    python = MujocoQuadrotor(params, config)
+    law = MujocoQuadrotor(params, config)
     try:
-        assert native._native is not None and python._native is None
+        assert native._native is not None and law._compiled is None
         assert mujoco.get_mjcb_passive() is mujoco_callbacks._dispatch
-        a, b = _flight(native), _flight(python)
+        a, b = _flight(native), _flight(law)
         assert (a[1][:, 1] > 0).all()  # taut throughout (slack states: the forces test above)
-        np.testing.assert_array_equal(a[0], b[0])
-        np.testing.assert_array_equal(a[1], b[1])
+        np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a[1], b[1], rtol=1e-9, atol=1e-9)
     finally:
-        python.close()
+        law.close()
     # only native plants left: MuJoCo calls the C dispatcher itself
     assert mujoco.get_mjcb_passive() is quadrotor_native.dispatch_callback()
     c = _flight(native)
@@ -116,18 +122,31 @@ def test_flights_are_bit_identical_with_both_plants_in_one_process(monkeypatch):
     assert mujoco.get_mjcb_passive() is None
 
 
-def test_extended_or_disturbed_plants_keep_the_python_handler():
+def test_extended_or_disturbed_plants_keep_the_python_handler_over_the_c():
+    """A subclass or a disturbance the C does not know keeps the Python handler, which still runs
+    the C for the rest: the same forces as the plain plant plus the extra."""
+
     class Extended(MujocoQuadrotor):
         def _passive(self, m, d):
             super()._passive(m, d)
 
-    for plant in (
-        Extended(),
-        MujocoQuadrotor(disturbance=Wrench(force=lambda t: np.array([np.sin(t), 0.0, 0.0]))),
-    ):
-        try:
-            assert plant._native is None
-        finally:
+    push = Wrench(force=lambda t: np.array([np.sin(t), 0.0, 0.0]))
+    plain, extended, pushed = MujocoQuadrotor(), Extended(), MujocoQuadrotor(disturbance=push)
+    try:
+        rng = np.random.default_rng(3)
+        for plant in (extended, pushed):
+            assert plant._native is None and plant._compiled is not None
+        for _ in range(20):
+            x, t = _random_state(plain, rng), rng.uniform(0.0, 5.0)
+            frc = []
+            for plant in (plain, extended, pushed):
+                plant.set_state(x, time=t)
+                mujoco.mj_forward(plant.model, plant.data)
+                frc.append(plant.data.qfrc_passive.copy())
+            np.testing.assert_array_equal(frc[1], frc[0])
+            np.testing.assert_allclose(frc[2] - frc[0], np.r_[np.sin(t), np.zeros(plain.model.nv - 1)], atol=1e-12)
+    finally:
+        for plant in (plain, extended, pushed):
             plant.close()
     plant = MujocoQuadrotor()
     try:
@@ -140,8 +159,9 @@ def test_extended_or_disturbed_plants_keep_the_python_handler():
         plant.close()
 
 
-def test_table8_item_identical(monkeypatch):
-    """A Table VIII item (1 - cos force and torque pulses) on the compiled force model, 2 s of it."""
+def test_table8_item_agrees(monkeypatch):
+    """A Table VIII item (1 - cos force and torque pulses), 2 s of it, on the compiled force model and
+    on the casadi laws: the closed loop keeps their rounding-level difference small."""
     from testbed.app.controller_registry import make_controller
     from testbed.app.thesis.reproduce import table_items
     from testbed.harness.runner import run_scenario
@@ -156,11 +176,11 @@ def test_table8_item_identical(monkeypatch):
     a = run_scenario(sc, make_controller(it.controller, sc), plant="mujoco", seed=0)
     monkeypatch.setenv("TESTBED_NATIVE_PLANT", "0")
     b = run_scenario(sc, make_controller(it.controller, sc), plant="mujoco", seed=0)
-    np.testing.assert_array_equal(a.series["state"], b.series["state"])
-    assert a.metrics["avg_position_error"] == b.metrics["avg_position_error"]
+    np.testing.assert_allclose(a.series["state"], b.series["state"], rtol=0, atol=1e-6)
+    assert a.metrics["avg_position_error"] == pytest.approx(b.metrics["avg_position_error"], rel=1e-6)
 
 
-def test_run_results_identical_on_race1_slung_load(monkeypatch):
+def test_run_results_agree_on_race1_slung_load(monkeypatch):
     from testbed.app.controller_registry import make_controller
     from testbed.harness.runner import run_scenario
     from testbed.harness.scenarios import get_scenario
@@ -169,5 +189,5 @@ def test_run_results_identical_on_race1_slung_load(monkeypatch):
     a = run_scenario(sc, make_controller("loosely-coupled", sc), plant="mujoco", seed=0)
     monkeypatch.setenv("TESTBED_NATIVE_PLANT", "0")
     b = run_scenario(sc, make_controller("loosely-coupled", sc), plant="mujoco", seed=0)
-    for key in ("state", "cable_tension", "command"):
-        np.testing.assert_array_equal(a.series[key], b.series[key])
+    np.testing.assert_allclose(a.series["state"], b.series["state"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a.series["cable_tension"], b.series["cable_tension"], rtol=0, atol=1e-4)

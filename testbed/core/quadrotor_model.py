@@ -82,8 +82,14 @@ def drag_force_body(params: QuadrotorParams, v_body):
 def cable_tension(params: QuadrotorParams, length, length_rate):
     """Unilateral spring-damper: max(0, k (l - L) + c l̇) when l > L, else exactly 0 [N]."""
     load = params.slung_load
-    stretch = length - load.cable_length
-    return ca.if_else(stretch > 0, ca.fmax(0, load.stiffness * stretch + load.damping * length_rate), 0)
+    return spring_damper_tension(load.cable_length, load.stiffness, load.damping, length, length_rate)
+
+
+def spring_damper_tension(rest: float, stiffness: float, damping: float, length, length_rate):
+    """The cable law of :func:`cable_tension` for a rest length ``rest`` [m], ``stiffness`` [N/m] and
+    ``damping`` [N s/m] (casadi): ``max(0, k (l - L) + c l̇)`` for ``l > L``, else exactly 0 [N]."""
+    stretch = length - rest
+    return ca.if_else(stretch > 0, ca.fmax(0, stiffness * stretch + damping * length_rate), 0)
 
 
 def full_dynamics(

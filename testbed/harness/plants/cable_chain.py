@@ -45,6 +45,7 @@ class ChainCableQuadrotor(MujocoQuadrotor):
         load = self.params.slung_load
         m = self.model
         self._cable = (np.inf, 0.0, 0.0)  # the tendon is a chord only: no force
+        self._register_forces()  # the force model (C or casadi) takes the chord's cable
         self._n = load.segments
         self._chain_qpos = m.jnt_qposadr[m.joint("cable_ball_1").id]
         self._ball_qpos = np.array([m.jnt_qposadr[m.joint(f"cable_ball_{j}").id] for j in range(1, self._n + 1)])

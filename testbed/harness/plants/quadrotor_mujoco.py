@@ -11,11 +11,14 @@ Forces the MJCF cannot express are added in a passive callback, so every RK4 sta
 * with any rotor-aerodynamic term on (``config.rotor_aero``, docs/MODEL.md#rotor-aerodynamics): thrust,
   G1 torques and drag instead from the one casadi law :func:`testbed.core.rotor_aero.rotor_aero_wrench`
   (the analytic twin's), evaluated at each stage; the compiled force model (quadrotor_native.py) is not
-  extended with it (one source per law), so such a plant always runs this Python handler;
+  extended with it (one source per law), so such a plant runs the casadi laws (:meth:`_law_forces`);
 * the cable: a unilateral spring-damper ``T = max(0, k (l - L) + c l̇)`` for ``l > L`` and exactly
   zero when slack (MuJoCo's own tendon damping is not dead-banded, so the whole cable force
   lives here), applied through the tendon Jacobian;
 * external disturbances: a force in the inertial frame and a torque in the body frame.
+
+Each law has one source (:meth:`_register_forces`): the C of ``quadrotor_passive.c`` where it is built,
+else the analytic twin's casadi laws; there is no hand-written Python copy of them.
 
 State, in the analytic twin's layout: ``[ζ, v, q, Ω, ω]`` (17) or ``[..., ζ_L, v_L]`` (23).
 """
@@ -25,11 +28,12 @@ from __future__ import annotations
 import logging
 import math
 
+import casadi as ca
 import mujoco
 import numpy as np
 
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
-from testbed.core.quadrotor_model import HOVER_POSITION, hover_state
+from testbed.core.quadrotor_model import HOVER_POSITION, hover_state, spring_damper_tension
 from testbed.core.quadrotor_params import QuadrotorParams
 from testbed.core.rotor_aero import rotor_aero_wrench, stacked
 from testbed.core.wind import WindField
@@ -128,14 +132,15 @@ class MujocoQuadrotor:
         self._kd = tuple(p.drag_coeffs)
         self._kh = p.drag_quadratic
         self._drag = config.drag
-        law = rotor_aero_wrench(p, config.rotor_aero, drag=config.drag) if config.rotor_aero.any else None
-        self._aero = None if law is None else stacked(law)
+        self._aero_on = config.rotor_aero.any  # then the casadi law runs: the C has no rotor aerodynamics
+        self._law: ca.Function | None = None  # the casadi force law, built on first use (_law_forces)
         self._floor = config.crash_height
         load = p.slung_load
         self._cable = (load.cable_length, load.stiffness, load.damping)
         self._hook_offset = tuple(float(v) for v in load.hook_offset)
         if config.slung_load:
             self._hook_site, self._payload_site = m.site("hook").id, m.site("payload").id
+            self._payload_body = int(m.site_bodyid[self._payload_site])
             if self._load_dofs.tolist() != list(range(self._load_dofs[0], self._load_dofs[0] + 3)):
                 raise AssertionError("the payload's slide joints must be three consecutive dofs")
         self.cable_tension = 0.0
@@ -158,87 +163,69 @@ class MujocoQuadrotor:
             self._register_forces()
 
     def _register_forces(self) -> None:
-        """Route MuJoCo's passive callback for this plant's data to its force model: the same model
-        compiled (quadrotor_native.py) for the plain plant with a wrench it knows, else _passive."""
-        plain = type(self)._passive is MujocoQuadrotor._passive and self._aero is None
-        self._native = quadrotor_native.NativeForces.build(self) if plain else None
+        """Route MuJoCo's passive callback for this plant's data to its force model.
+
+        The force model has one source per law: the C of ``quadrotor_passive.c`` (thrust, the G1
+        torques, Sun et al.'s drag on the airspeed, the cable, the disturbances it knows), or,
+        where it is not built or the rotor aerodynamics are on, the analytic twin's casadi law
+        (:meth:`_law_forces`). A plain plant hands MuJoCo the C dispatcher directly; a subclass or
+        a disturbance the C does not know keeps :meth:`_passive` in Python, which still runs the
+        C for everything the C knows."""
+        compiled = None if self._aero_on else quadrotor_native.NativeForces.build(self)
+        self._compiled = compiled
+        self._python_wrench = self.disturbance is not NO_WRENCH and (compiled is None or not compiled.has_wrench)
+        direct = compiled is not None and not self._python_wrench and type(self)._passive is MujocoQuadrotor._passive
+        self._native = compiled if direct else None
         mujoco_callbacks.register(self.data, self._passive, native=self._native)
+        if compiled is not None and not direct:
+            compiled.add()  # its entry in the C table, evaluated from _passive (after register: it removes old ones)
 
     # --- the force model (runs at every integrator stage) ---------------------------------
     def _rotor_speeds(self, d: mujoco.MjData) -> np.ndarray:
         return d.qvel[self._rotor_dofs] if self.config.rotor_bodies else d.act
 
     def _passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        # Scalar float arithmetic: on 3-vectors it is ~5x faster than numpy calls, and this
-        # runs four times per RK4 step (see bench/bench_quadrotor_plant.py).
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = d.xmat[self._vehicle].tolist()
-        if self._aero is not None:
-            fx, fy, fz, tx, ty, tz = self._aero_wrench(d, (r00, r01, r02, r10, r11, r12, r20, r21, r22))
+        """This stage's forces into ``d.qfrc_passive``: the compiled model, else the casadi law,
+        then a disturbance the C does not know. Subclasses add their own after ``super()``."""
+        if self._compiled is not None:
+            self._compiled(m, d)
         else:
-            w1, w2, w3, w4 = (d.qvel[6:10] if self.config.rotor_bodies else d.act).tolist()
-            s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-            ct = self._ct
-            thrust = ct * (s1 + s2 + s3 + s4)
-            (ax1, ax2, ax3, ax4), (ay1, ay2, ay3, ay4) = self._tilt_arms
-            tx = ct * (ax1 * s1 + ax2 * s2 + ax3 * s3 + ax4 * s4)
-            ty = ct * (ay1 * s1 + ay2 * s2 + ay3 * s3 + ay4 * s4)
-            tz = self._cq * (s1 - s2 + s3 - s4)  # s = [1, -1, 1, -1]
-            fx, fy, fz = r02 * thrust, r12 * thrust, r22 * thrust
-        if self._drag and self._aero is None:
-            vx, vy, vz = d.qvel[0:3].tolist()
-            if self.wind is not None:  # the airspeed v - w
-                wx, wy, wz = self.wind(d.time)
-                vx, vy, vz = vx - wx, vy - wy, vz - wz
-            bx = r00 * vx + r10 * vy + r20 * vz  # v_B = R^T v
-            by = r01 * vx + r11 * vy + r21 * vz
-            bz = r02 * vx + r12 * vy + r22 * vz
-            kx, ky, kz = self._kd
-            gx, gy, gz = -kx * bx, -ky * by, -kz * bz + self._kh * (bx * bx + by * by)
-            fx += r00 * gx + r01 * gy + r02 * gz
-            fy += r10 * gx + r11 * gy + r12 * gz
-            fz += r20 * gx + r21 * gy + r22 * gz
-        if self.disturbance is not NO_WRENCH:
+            self._law_forces(m, d)
+        if self._python_wrench:
             f_ext, tau_ext = self.disturbance(d.time)
-            fx, fy, fz = fx + f_ext[0], fy + f_ext[1], fz + f_ext[2]
-            tx, ty, tz = tx + tau_ext[0], ty + tau_ext[1], tz + tau_ext[2]
-        frc = d.qfrc_passive
-        if self._load_dofs is not None:
-            # The cable, written out: tension T along the unit vector u from hook to payload pulls
-            # the vehicle (force T u, torque r_hook x R^T T u in the body frame) and the payload
-            # (-T u). This is exactly -T J_tendon^T, without building the Jacobian.
-            rest, k, c = self._cable
-            length = d.ten_length[0]
-            stretch = length - rest
-            tension = max(0.0, k * stretch + c * d.ten_velocity[0]) if stretch > 0.0 else 0.0
-            self.cable_tension = tension
-            if tension > 0.0:
-                hx, hy, hz = d.site_xpos[self._hook_site].tolist()
-                px, py, pz = d.site_xpos[self._payload_site].tolist()
-                s_ = tension / length
-                cx, cy, cz = s_ * (px - hx), s_ * (py - hy), s_ * (pz - hz)
-                fx, fy, fz = fx + cx, fy + cy, fz + cz
-                rx, ry, rz = self._hook_offset
-                if rx or ry or rz:
-                    bx = r00 * cx + r10 * cy + r20 * cz  # R^T (T u)
-                    by = r01 * cx + r11 * cy + r21 * cz
-                    bz = r02 * cx + r12 * cy + r22 * cz
-                    tx, ty, tz = tx + ry * bz - rz * by, ty + rz * bx - rx * bz, tz + rx * by - ry * bx
-                lo = self._load_dofs[0]
-                frc[lo : lo + 3] -= (cx, cy, cz)
-        frc[0:6] += (fx, fy, fz, tx, ty, tz)
+            frc = d.qfrc_passive
+            frc[0:3] += f_ext  # inertial force at the centre of mass
+            frc[3:6] += tau_ext  # body torque (the free joint's rotational dofs are body-frame)
 
-    def _aero_wrench(self, d: mujoco.MjData, rot: tuple[float, ...]) -> tuple[float, ...]:
-        """(force inertial, torque body) of the rotor-aerodynamics law at this stage's state."""
+    def _law_forces(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The force model from the analytic twin's laws, for a plant without the compiled one:
+        :func:`~testbed.core.rotor_aero.rotor_aero_wrench` (thrust, G1 torques, drag, the rotor
+        aerodynamics switched on) and :func:`~testbed.core.quadrotor_model.cable_tension`
+        applied at the cable's ends by ``mj_applyFT``. Differs from the C in rounding only
+        (``tests/test_native_plant.py``)."""
+        if self._law is None:
+            self._law = stacked(rotor_aero_wrench(self.params, self.config.rotor_aero, drag=self._drag))
+            length, rate = ca.SX.sym("length"), ca.SX.sym("rate")  # the cable as self._cable has it (the
+            tension = spring_damper_tension(*self._cable, length, rate)  # chain plant's: no force)
+            self._tension_law = ca.Function("cable_tension", [length, rate], [tension])
         wind = [0.0, 0.0, 0.0] if self.wind is None else list(self.wind(d.time))
         qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
         rotor = qvel[6:10] if self.config.rotor_bodies else d.act.tolist()
         x = qpos[3:7] + qvel[0:3] + wind + qvel[3:6] + rotor + qpos[0:3]
-        bx, by, bz, tx, ty, tz = self._aero(x).nonzeros()
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
-        fx = r00 * bx + r01 * by + r02 * bz  # R f_B
-        fy = r10 * bx + r11 * by + r12 * bz
-        fz = r20 * bx + r21 * by + r22 * bz
-        return fx, fy, fz, tx, ty, tz
+        wrench = np.asarray(self._law(x)).reshape(6)
+        frc = d.qfrc_passive
+        frc[0:3] += d.xmat[self._vehicle].reshape(3, 3) @ wrench[0:3]  # R f_B
+        frc[3:6] += wrench[3:6]
+        if self._load_dofs is not None:
+            length = float(d.ten_length[0])
+            tension = float(self._tension_law(length, float(d.ten_velocity[0])))
+            self.cable_tension = tension
+            if tension > 0.0:
+                hook, payload = d.site_xpos[self._hook_site], d.site_xpos[self._payload_site]
+                pull = (tension / length) * (payload - hook)  # on the vehicle at the hook, towards the payload
+                zero = np.zeros(3)
+                mujoco.mj_applyFT(m, d, pull, zero, hook, self._vehicle, frc)
+                mujoco.mj_applyFT(m, d, -pull, zero, payload, self._payload_body, frc)
 
     # --- Plant interface --------------------------------------------------------------------
     @property
@@ -343,7 +330,7 @@ class MujocoQuadrotor:
             self._derived_stale = False
         return {
             "cable_length": float(self.data.ten_length[0]),
-            "cable_tension": self.cable_tension if self._native is None else self._native.tension,
+            "cable_tension": self.cable_tension if self._compiled is None else self._compiled.tension,
             "cable_slack": float(self.data.ten_length[0] <= self.params.slung_load.cable_length),
             **air,
         }
@@ -354,6 +341,8 @@ class MujocoQuadrotor:
 
     def close(self) -> None:
         mujoco_callbacks.unregister(self.data)
+        if getattr(self, "_compiled", None) is not None:
+            self._compiled.remove()
 
     def __del__(self) -> None:
         try:

@@ -1,12 +1,15 @@
 """The MuJoCo quadrotor's force model compiled (``quadrotor_passive.c`` beside this file).
 
-:class:`MujocoQuadrotor` uses it for the plain plant with no wrench or one made of the zero,
-:class:`~testbed.harness.disturbances.Constant` and ``OneMinusCosPulse`` components (RACE tracks,
-hover, slung-load stress, Table VIII): the same forces, bit for bit, without a Python call at each of the
-four RK4 stages (measured: the plant step falls from ~4.5x to ~1.x a bare ``mj_step``; see
-docs/FINDINGS.md#f-speed). The Python handler (``MujocoQuadrotor._passive``) stays the reference
-and runs for subclasses that extend it (faults, the cable chain), other disturbances, where no C
-compiler is found, and with ``TESTBED_NATIVE_PLANT=0``.
+:class:`MujocoQuadrotor`'s force model has one source: this C (thrust, the G1 torques, Sun et al.'s
+drag on the airspeed of a sampled wind, the cable, and the zero, :class:`~testbed.harness.disturbances.Constant`
+and ``OneMinusCosPulse`` disturbance components). A plain plant hands MuJoCo the C dispatcher itself,
+with no Python call at the four RK4 stages (the plant step falls from ~4.5x to ~1.x a bare
+``mj_step``; docs/FINDINGS.md#f-speed); a subclass that extends the forces (faults, the cable chain) or
+a disturbance of another kind keeps ``MujocoQuadrotor._passive`` in Python, which calls this C and adds
+its own. Where the C is not built (no compiler, a library that does not load, ``TESTBED_NATIVE_PLANT=0``)
+or the rotor aerodynamics are on, the plant runs the analytic twin's casadi laws instead
+(``MujocoQuadrotor._law_forces``): an independent source, equal to the C in rounding
+(``tests/test_native_plant.py``).
 
 The C dispatcher is MuJoCo's one process-wide passive callback while every registered plant is
 native; otherwise the Python dispatcher runs and calls the C force model for the native plants
@@ -103,6 +106,7 @@ class NativeForces:
         self._ints = np.ascontiguousarray(ints, dtype=np.int32)
         self._tension = np.zeros(1)
         self._wind = None  # set by build: the plant's WindField, whose samples the C code reads
+        self.has_wrench = True  # set by build: False where the plant's disturbance is left to Python
         self.active = False
         self.c_callback = dispatch_callback()  # the C dispatcher, for mujoco.set_mjcb_passive
 
@@ -112,9 +116,7 @@ class NativeForces:
         and dof indices), or None where it cannot be used."""
         if not enabled():
             return None
-        wrench = _wrench_vector(plant.disturbance)
-        if wrench is None:
-            return None
+        wrench = _wrench_vector(plant.disturbance)  # None: one the C does not know (Python adds it)
         lib = library()
         if lib is None:
             return None
@@ -134,7 +136,8 @@ class NativeForces:
             ]
         )
         assert reals.size == 20 and p is plant.params
-        forces = cls(lib, plant.data, reals, ints, wrench, plant.disturbance)
+        forces = cls(lib, plant.data, reals, ints, np.zeros(15) if wrench is None else wrench, plant.disturbance)
+        forces.has_wrench = wrench is not None
         forces._wind = plant.wind
         return forces
 

@@ -1,13 +1,11 @@
-/* The MuJoCo quadrotor's force model in C: the compiled twin of MujocoQuadrotor._passive
- * (testbed/harness/plants/quadrotor_mujoco.py), for the plain plant: no wrench, or one made of the
- * zero, Constant and OneMinusCosPulse components of disturbances.py, and a sampled wind field
- * (testbed/core/wind.py's WindField, linearly interpolated with the same arithmetic).
- *
- * It follows the Python handler operation by operation (the same scalar double arithmetic in the
- * same order, no fused multiply-adds), so it writes the same bits into qfrc_passive; the Python
- * handler stays the readable reference and runs for every other plant (faults, cable chain,
- * other disturbances) and wherever this file cannot be built. tests/test_native_plant.py checks them
- * against each other.
+/* The MuJoCo quadrotor's force model in C, its one hand-written source (testbed/harness/plants/
+ * quadrotor_native.py): thrust and the G1 torques, Sun et al.'s drag on the airspeed of a sampled
+ * wind field (testbed/core/wind.py's WindField, linearly interpolated with the same arithmetic),
+ * the slung load's cable, and a wrench made of the zero, Constant and OneMinusCosPulse components
+ * of disturbances.py. Plants that extend the forces call it from Python and add their own. Where it
+ * cannot be built, the plant runs the analytic twin's casadi laws (MujocoQuadrotor._law_forces);
+ * tests/test_native_plant.py holds the two together. Built with -ffp-contract=off (no fused
+ * multiply-adds), so its bits do not depend on the compiler's contraction choices.
  *
  * MuJoCo calls one process-wide passive callback; qp_dispatch finds the plant by its mjData and
  * hands any other mjData to the fallback (the Python dispatcher), so several plants of any kind
