@@ -7,6 +7,15 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 
 @pytest.fixture
+def plants():
+    """A list to append plants to; each is closed after the test (their callbacks unregistered)."""
+    made = []
+    yield made
+    for p in made:
+        p.close()
+
+
+@pytest.fixture
 def rng():
     return np.random.default_rng(12345)
 

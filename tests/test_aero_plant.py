@@ -30,14 +30,6 @@ WIND = WindSettings(
 TERMS = ("h_force", "flapping", "translational_lift", "parasitic_drag", "ground_effect")
 
 
-@pytest.fixture
-def plants():
-    made = []
-    yield made
-    for p in made:
-        p.close()
-
-
 def _start(plant):
     """Low (z = 0.1 m: ground effect 1.04), moving, rotating, so that every term acts."""
     x0 = plant.hover_state(position=(0.0, 0.0, 0.1))

@@ -28,14 +28,6 @@ DETERMINISTIC = WindSettings(
 )
 
 
-@pytest.fixture
-def plants():
-    made = []
-    yield made
-    for p in made:
-        p.close()
-
-
 def _drag_law(v_air_inertial, R):
     vb = R.T @ v_air_inertial
     kdx, kdy, kdz = P.drag_coeffs
