@@ -1,6 +1,6 @@
 """Every number in the README's results table is the one the committed report prints.
 
-The README quotes docs/results/table6.md, table7.md and table8.md; a report rerun without the
+The README quotes docs/results/table6.md, table7.md, table8.md and table8-total.md; a report rerun without the
 README updated (or a README edited by hand) fails here. The parser reads the reports' markdown
 tables by their header cells, not by line numbers."""
 
@@ -52,16 +52,20 @@ def race_cells(report: str, which: str, controller: str) -> str:
     return " / ".join(out)
 
 
-def table8_mean(which: str, controller: str) -> str:
+def table8_mean(which: str, controller: str, report: str = "table8", level: str = "baseline") -> str:
     name = {OURS: "ours", SOTA: "SOTA"}[controller]
-    tables = markdown_tables((ROOT / "docs/results/table8.md").read_text())
+    tables = markdown_tables((ROOT / "docs/results" / f"{report}.md").read_text())
     readings = next(t for t in tables if f"{name} {which}" in t[0])
-    return readings[0][f"{name} {which}"].split("±")[0]  # the baseline level is the first row
+    row = next(r for r in readings if r["level"] == level)
+    return row[f"{name} {which}"].split("±")[0]
 
 
 def expected(label: str, controller: str) -> str:
     if label.startswith("Table VIII"):
-        return table8_mean("axis" if "per-axis" in label else "norm", controller)
+        level = re.search(r"Table VIII (\S+ N|baseline)", label).group(1).replace(" N", "")
+        report = "table8-total" if "A in total" in label else "table8"
+        which = "axis" if "per-axis" in label else "norm"
+        return table8_mean(which, controller, report, "baseline" if level == "baseline" else f"force{level}")
     report = "table7" if "slung load" in label else "table6"
     which = "heading" if "heading" in label else "axis" if "per-axis" in label else "norm"
     return race_cells(report, which, controller)
