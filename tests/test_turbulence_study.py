@@ -151,3 +151,18 @@ def test_a_tiny_grid_end_to_end_still_air_is_the_plain_run_and_severe_costs_more
     assert cells["still"]["error"][0] < light < severe
     ratio = re.search(r"\(×([0-9.]+)\)", row.split(" | ")[3]).group(1)
     assert float(ratio) == pytest.approx(severe / cells["still"]["error"][0], abs=0.006)
+
+
+def test_reports_open_with_their_docstring_in_markdown():
+    """The studies' reports quote their module docstrings: reST cross-references become code spans
+    (a reader of the markdown sees `SEEDS`, not :data:`SEEDS`), and nothing else changes."""
+    from testbed.app.studies import as_markdown, turbulence
+
+    assert (
+        as_markdown("see :data:`SEEDS` and :func:`~testbed.core.wind.wind_field`.") == "see `SEEDS` and `wind_field`."
+    )
+    assert (
+        as_markdown(":mod:`testbed.core.wind`'s fields, ``code`` kept") == "`testbed.core.wind`'s fields, ``code`` kept"
+    )
+    intro = as_markdown(turbulence.__doc__)
+    assert ":data:" not in intro and ":mod:" not in intro and "`GUST_START`" in intro

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.app.runs.sweep import SweepItem, SweepStore, item, read_summary, run_sweep
+from testbed.app.studies import as_markdown
 from testbed.app.thesis.reproduce import OURS, SOTA
 from testbed.harness.metrics import POSITION_ERROR_READINGS
 from testbed.harness.provenance import report_footer
@@ -76,7 +77,7 @@ def run_floors(out_dir: Path, results: Path, *, table8: Path = Path("results/tab
     lines = [
         "# Table VIII at the force levels: the tightening floors moved together",
         "",
-        __doc__.split("\n\n", 1)[1].strip(),
+        as_markdown(__doc__.split("\n\n", 1)[1].strip()),
         "",
         f"Median position RMSE [m] over the 76 ellipses ({readings} readings; docs/MODEL.md#readings), "
         "(violation cases: any |Ω_i| > 15 rad/s or not finished; runs).",

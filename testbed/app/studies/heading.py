@@ -30,6 +30,7 @@ import numpy as np
 
 from controllers.indi.attitude import attitude_error, decompose_attitude_error
 from testbed.app.runs.sweep import SweepStore, item, read_summary, run_sweep
+from testbed.app.studies import as_markdown
 from testbed.app.studies.floors import floor_controller
 from testbed.app.thesis.reproduce import OURS, SOTA
 from testbed.core import TestbedError
@@ -85,7 +86,7 @@ def run_heading(out_dir: Path, results: Path, *, tables: Path = Path("results"),
     lines = [
         "# Heading: ours against SOTA, split into its tilt and yaw parts",
         "",
-        __doc__.split("\n\n", 1)[1].strip(),
+        as_markdown(__doc__.split("\n\n", 1)[1].strip()),
         "",
         "Mean heading error as reported (ZYX yaw difference) / mean yaw part / mean tilt part of the attitude "
         "error [deg]:",

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.app.runs.sweep import SweepItem, SweepStore, item, read_summary, run_sweep
+from testbed.app.studies import as_markdown
 from testbed.app.thesis.reproduce import OURS, SOTA, TABLE6, TABLE7, TABLE8, store_row
 from testbed.core import TestbedError
 from testbed.harness.metrics import POSITION_ERROR_READINGS
@@ -152,7 +153,7 @@ def run_protocol(
     lines = [
         "# The protocol: the set-up's unknowns fixed on the baseline controller (SOTA)",
         "",
-        __doc__.split("\n\n", 1)[1],
+        as_markdown(__doc__.split("\n\n", 1)[1]),
     ]
     lines += ["", "## 1. The reading of the position error", ""]
     lines += [

@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from testbed.app.runs.sweep import SweepItem, SweepStore, read_summary, run_sweep
+from testbed.app.studies import as_markdown
 from testbed.core import TestbedError
 from testbed.core.quadrotor_model import POS
 from testbed.core.wind import ALTITUDE_FLOOR, WindSettings, low_altitude_scales
@@ -492,7 +493,7 @@ def report_markdown(t: Tables, *, commit_rows: Sequence[dict], figures: Sequence
     lines = [
         "# Turbulence: every controller in the air of MIL-F-8785C",
         "",
-        __doc__.split("\n\n", 1)[1].split("\n\n`--sample`")[0].strip(),
+        as_markdown(__doc__.split("\n\n", 1)[1].split("\n\n`--sample`")[0].strip()),
         "",
         f"Grid `{grid.name}`: {counts['total']} runs ({counts['quadrotor']} quadrotor, {counts['wing']} wing), "
         f"{len(t.rows)} in the store. Quadrotor controllers {', '.join(f'`{c}`' for c in grid.quad_controllers)} "

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.app.runs.sweep import SweepItem, SweepStore, item, read_summary, run_sweep
+from testbed.app.studies import as_markdown
 from testbed.app.studies.protocol import TABLE8_BASELINE_SOTA, score
 from testbed.app.thesis.reproduce import OURS, SOTA
 from testbed.core import TestbedError
@@ -93,7 +94,7 @@ def run_vertical_top(
     key = POSITION_ERROR_READINGS[READING][1]
 
     lines = ["# The top of the vertical ellipses, fixed on the baseline controller (SOTA)", ""]
-    lines += [__doc__.split("\n\n", 1)[1].strip(), ""]
+    lines += [as_markdown(__doc__.split("\n\n", 1)[1].strip()), ""]
     lines += ["## 1. The reference attitude, on SOTA", ""]
     lines += [
         f"SOTA at Table VIII's baseline level, position RMSE in the `{READING}` reading; the 40 horizontal "
