@@ -153,6 +153,26 @@ def test_a_tiny_grid_end_to_end_still_air_is_the_plain_run_and_severe_costs_more
     assert float(ratio) == pytest.approx(severe / cells["still"]["error"][0], abs=0.006)
 
 
+def test_series_measures_read_the_runs_the_folder_shows_after_a_source_change():
+    """``--report-only`` after a source change: the current keys are new to the cache, the folder still
+    shows the runs it recorded; the gust deviation and the wing's settled response load those."""
+    t = np.arange(0.0, 8.0, 1e-3)
+    x = np.zeros((t.size, 17))
+    x[:, 1] = 0.01 * np.sin(2 * np.pi * 2.0 * t)
+    run = SimpleNamespace(series={"time": t, "state": x, "command": np.zeros((t.size, 1))})
+    gusty = SimpleNamespace(series={"time": t, "state": x + np.r_[0.2, np.zeros(16)]})
+    loaded = {"old-wing": run, "old-still": run, "old-gust": gusty}
+    store = SimpleNamespace(
+        cache=SimpleNamespace(has=lambda key: key in loaded, load=loaded.__getitem__),
+        key=lambda it: "new-" + it.id,  # what the edited source would key them by: not in the cache
+    )
+    wing, still, gust = (SimpleNamespace(id=i) for i in ("wing", "still", "gust"))
+    shown = {"wing": "old-wing", "still": "old-still", "gust": "old-gust"}
+    assert turb._settled(store, shown, wing) == turb.settled_response(run)
+    assert turb._deviation(store, shown, gust, still) == pytest.approx(0.2)
+    assert turb._settled(store, {}, wing) == turb.NO_SERIES  # a run the folder does not show
+
+
 def test_reports_open_with_their_docstring_in_markdown():
     """The studies' reports quote their module docstrings: reST cross-references become code spans
     (a reader of the markdown sees `SEEDS`, not :data:`SEEDS`), and nothing else changes."""

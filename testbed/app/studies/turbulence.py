@@ -357,6 +357,7 @@ def tables(grid: TurbulenceGrid, rows: Sequence[dict], store: SweepStore | None 
         if case.condition == STILL.name:
             still[(case.item.scenario, case.controller)] = case.item
     gusts = {c.name for c in grid.quad_conditions if not c.seeded and c.name != STILL.name}
+    shown = {} if store is None else store.shown_keys()  # after a source change: the runs the folder shows
     quad, wing = {}, {}
     for key, cases in groups.items():
         present = [c for c in cases if c.item.id in by_id]
@@ -364,23 +365,25 @@ def tables(grid: TurbulenceGrid, rows: Sequence[dict], store: SweepStore | None 
         if cases[0].vehicle == "quadrotor":
             deviations = []
             if key[2] in gusts and store is not None:
-                deviations = [_deviation(store, c.item, still.get((c.item.scenario, c.controller))) for c in present]
+                deviations = [
+                    _deviation(store, shown, c.item, still.get((c.item.scenario, c.controller))) for c in present
+                ]
             quad[key] = quad_cell(found, key[0], len(cases), deviations)
         else:
-            wing[key] = wing_cell(found, [_settled(store, c.item) for c in present], len(cases))
+            wing[key] = wing_cell(found, [_settled(store, shown, c.item) for c in present], len(cases))
     return Tables(grid, quad, wing, by_id)
 
 
-def _deviation(store: SweepStore, it: SweepItem, still: SweepItem | None) -> float:
-    if still is None or not (store.cache.has(store.key(it)) and store.cache.has(store.key(still))):
+def _deviation(store: SweepStore, shown: dict[str, str], it: SweepItem, still: SweepItem | None) -> float:
+    if still is None or it.id not in shown or still.id not in shown:
         return float("nan")
-    return gust_deviation(store.load(it), store.load(still))
+    return gust_deviation(store.cache.load(shown[it.id]), store.cache.load(shown[still.id]))
 
 
-def _settled(store: SweepStore | None, it: SweepItem) -> tuple[float, ...]:
-    if store is None or not store.cache.has(store.key(it)):
+def _settled(store: SweepStore | None, shown: dict[str, str], it: SweepItem) -> tuple[float, ...]:
+    if store is None or it.id not in shown:
         return NO_SERIES
-    result = store.load(it)
+    result = store.cache.load(shown[it.id])
     return settled_response(result) if result.series.get("state") is not None else NO_SERIES
 
 
