@@ -150,7 +150,18 @@ def test_one_reference_point_under_every_old_import_path():
 
 def test_every_builtin_scenario_satisfies_the_scenario_protocol():
     scenarios = all_scenarios()
-    assert len(scenarios) == 93
+    # every family: Table VIII's 76 ellipses, the tracks with and without the load, the hovers,
+    # the take-off, and the wing's four cases at both speeds
+    families = {
+        "ellipse_": 76,
+        "race": 6,
+        "hover_": 3,
+        "takeoff": 1,
+        "wing_": 8,
+    }
+    for prefix, count in families.items():
+        assert sum(name.startswith(prefix) for name in scenarios) == count, prefix
+    assert len(scenarios) == sum(families.values())
     for name, scenario in scenarios.items():
         assert isinstance(scenario, Scenario), (name, missing_members(scenario, Scenario))
     assert {s.kind for s in scenarios.values()} == {VehicleKind.QUADROTOR, VehicleKind.WING}

@@ -255,7 +255,9 @@ def test_importing_registers_nothing_and_the_first_lookup_registers_the_builtins
         import testbed.harness.scenarios.registry as r
         assert not c._ENTRIES and not r._REGISTRY, "registered at import"
         assert s.get_scenario("race1").name == "race1"
-        assert len(r._REGISTRY) == 93 and not c._ENTRIES
+        names = set(r._REGISTRY)  # every family of built-ins at the first lookup, no controller yet
+        assert sum(n.startswith("ellipse_") for n in names) == 76 and not c._ENTRIES, sorted(names)
+        assert {"race3_slung_load", "hover_offset", "takeoff", "wing_moment_27"} <= names, sorted(names)
         assert len(c.controller_names()) >= 9 and c.controller_vehicle("wing-nmpc").value == "wing"
         """
     )
