@@ -102,13 +102,15 @@ def _check_regenerated(name, tmp_path):
     assert new.shape == old.shape
     scale = np.maximum(np.abs(old).max(axis=0), 1.0)
     worst = (np.abs(new - old) / scale).max(axis=0)
-    assert (worst <= 1e-9).all(), dict(zip(range(new.shape[1]), worst))
     shipped = json.loads((DATA_DIR / f"{name}.json").read_text())
-    for key, value in json.loads(side.read_text()).items():
+    made = json.loads(side.read_text())
+    versions = f"shipped with {shipped.get('generated_with', 'unrecorded versions')}, now {made['generated_with']}"
+    assert (worst <= 1e-9).all(), (versions, dict(zip(range(new.shape[1]), worst)))
+    for key, value in made.items():
         if isinstance(value, float):
-            assert value == pytest.approx(shipped[key], rel=1e-9, abs=1e-12), key
-        elif key != "feasibility_at_2ms":
-            assert value == shipped[key], key
+            assert value == pytest.approx(shipped[key], rel=1e-9, abs=1e-12), (key, versions)
+        elif key not in ("feasibility_at_2ms", "generated_with"):
+            assert value == shipped[key], (key, versions)
 
 
 # Slow (make test-slow): RACE1 alone takes 6 s on a free core, but the generator's optimisers took

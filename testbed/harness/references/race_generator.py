@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy
 
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
@@ -224,7 +225,10 @@ def write_race(track: RaceTrack, *, directory: Path = DATA_DIR) -> tuple[Path, P
     csv = directory / f"{track.name}.csv"
     np.savetxt(csv, np.column_stack(cols), delimiter=",", fmt="%.17g", header=",".join(CSV_COLUMNS), comments="")
     side = directory / f"{track.name}.json"
-    side.write_text(json.dumps(track.metadata, indent=1) + "\n")
+    # the optimisers behind the track (scipy.optimize, scipy.interpolate) move its last digits
+    # between versions: the sidecar says which made it
+    made_with = {"numpy": np.__version__, "scipy": scipy.__version__}
+    side.write_text(json.dumps({**track.metadata, "generated_with": made_with}, indent=1) + "\n")
     return csv, side
 
 
