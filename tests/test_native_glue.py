@@ -118,3 +118,23 @@ def test_compiled_tick_matches_python_from_any_seed(cls, seeded):
     np.testing.assert_allclose(compiled[0], reference[0], rtol=1e-12)
     for key in ("thrust_cmd", "force_ext", "torque_ext"):
         np.testing.assert_allclose(compiled[1][key], reference[1][key], rtol=1e-10, atol=1e-12, err_msg=key)
+
+
+def test_the_flat_layouts_have_one_source():
+    """P, S, X and Y are laid out once, in native.py: the C gets them as generated enums (a slot
+    moved in the Python list moves in the C too) and native_tick.c writes none of its own."""
+    import re
+
+    from controllers.indi import native
+
+    enums = native.c_layout()
+    for prefix, layout in native.LAYOUTS.items():
+        start = 0
+        for name, size in layout:
+            assert f"{prefix}_{name} = {start}," in enums
+            start += size
+        assert f"{prefix}_SIZE = {start} }};" in enums
+    assert (native.P_SIZE, native.S_SIZE, native.X_SIZE, native.Y_SIZE) == (61, 13, 25, 30)
+    source = native.SOURCE.read_text()
+    assert not re.search(r"\benum\s*\{\s*[PSXY]_", source), "native_tick.c declares a layout of its own"
+    assert native.offsets(native.S_LAYOUT)["CMD"] == native.S_CMD == slice(9, 13)

@@ -9,34 +9,13 @@
  * the Python path on recorded closed-loop inputs (tolerance stated there).
  *
  * Build: cc -O2 -fPIC -shared -ffp-contract=off (controllers/nmpc/codegen.py, cached on disk).
- * Interface: flat double arrays, see controllers/indi/native.py for the layouts.
+ * Interface: flat double arrays, their layouts generated from controllers/indi/native.py.
  */
 #include <math.h>
 
-/* ---- parameter vector P ---------------------------------------------------------------- */
-enum {
-    P_MASS, P_CT, P_I0, P_I1, P_I2, P_DT,
-    P_G1 = 6,             /* 16, row-major */
-    P_G2Z = 22,           /* 4: row 3 of G2 (rows 0-2 are zero) */
-    P_KZ = 26,            /* 4: row 3 of K = G2 / dt of the allocation (0 if the G2 term is off) */
-    P_G1INV = 30,         /* 12: G1^-1[:, :3], row-major (4 x 3) */
-    P_SPIN = 42,          /* 4 */
-    P_UMIN = 46, P_UMAX, P_WLO, P_WHI,
-    P_KR = 50, P_KY, P_RHO, P_KW0, P_KW1, P_KW2, P_NORMALISE, P_TFLOOR, P_FLIP,
-    P_ROTOR_ACC = 59,     /* estimation's G2 term on/off */
-    P_TILT_LAW = 60,      /* 1: tightly coupled (tilt-prioritised), 0: attitude-only INDI */
-    P_SIZE = 61
-};
-/* ---- state vector S ---------------------------------------------------------------------- */
-enum { S_HAVE_W, S_W = 1, S_HAVE_G = 5, S_G = 6, S_CMD = 9, S_SIZE = 13 };
-/* ---- inputs X ----------------------------------------------------------------------------- */
-enum { X_SF, X_RATE = 3, X_ROTOR = 6, X_QUAT = 10, X_U0 = 14, X_SPRATE = 18, X_SPQUAT = 21, X_SIZE = 25 };
-/* ---- outputs Y ---------------------------------------------------------------------------- */
-enum {
-    Y_THRUST, Y_TORQUE = 1, Y_THRUST_NMPC = 4, Y_TORQUE_NMPC = 5, Y_FORCE_EXT = 8, Y_TORQUE_EXT = 11,
-    Y_TRIGGERED = 14, Y_OMEGA = 15, Y_THRUSTS = 19, Y_WRENCH = 23, Y_TAU_RES = 27, Y_U_RES = 28,
-    Y_ITER = 29, Y_SIZE = 30
-};
+/* The layouts of the flat arrays P (parameters), S (state), X (inputs) and Y (outputs) are not
+ * written here: controllers/indi/native.py (P_LAYOUT, S_LAYOUT, X_LAYOUT, Y_LAYOUT) is their one
+ * source and prepends them to this file as enums (P_MASS, ..., P_SIZE) when it builds it. */
 /* return codes */
 #define TICK_OK 0
 #define TICK_SATURATED 1 /* INDI done and committed, the allocation's exact path has no solution */
@@ -263,7 +242,7 @@ int indi_tick(const double *P, double *S, const double *X, double *Y) {
         int trig = tilt_angle > P[P_FLIP];
         if (!trig) {
             double yaw_term = 2.0 * P[P_KY] * sin(P[P_RHO] * yaw_angle / 2.0);
-            double kw[3] = {P[P_KW0], P[P_KW1], P[P_KW2]}, extra[3] = {0.0, 0.0, yaw_term};
+            double kw[3] = {P[P_KW], P[P_KW + 1], P[P_KW + 2]}, extra[3] = {0.0, 0.0, yaw_term};
             for (int i = 0; i < 3; i++) {
                 double rate_error = X[X_SPRATE + i] - rate[i];
                 acc[i] = 2.0 * P[P_KR] * red[1 + i] + extra[i] + kw[i] * rate_error;
