@@ -208,19 +208,16 @@ class _IndiCascade:
         if self.native is None:
             return
         s = self.native.state
-        self.inner._rotor._diff._previous = s[native.S_W].copy() if s[native.S_HAVE_W] else None
-        self.inner._gyro._previous = s[native.S_G].copy() if s[native.S_HAVE_G] else None
-        self.allocator._omega_prev = s[native.S_CMD].copy()
+        rotor_speed = s[native.S_W] if s[native.S_HAVE_W] else None
+        self.inner.reset(rotor_speed=rotor_speed, rate=s[native.S_G] if s[native.S_HAVE_G] else None)
+        self.allocator.reset(omega_prev=s[native.S_CMD])  # within the speed bounds: the clip keeps it
 
     def _python_to_native(self) -> None:
         """Seed the compiled tick's state from the Python objects (after reset or a Python sample)."""
         if self.native is None:
             return
-        self.native.seed(
-            rotor_speed=self.inner._rotor._diff._previous,
-            rate=self.inner._gyro._previous,
-            omega_prev=self.allocator._omega_prev,
-        )
+        rotor_speed, rate = self.inner.difference_state
+        self.native.seed(rotor_speed=rotor_speed, rate=rate, omega_prev=self.allocator.omega_prev)
 
 
 class LooselyCoupledController(_IndiCascade):

@@ -41,18 +41,13 @@ def _close(a, b, *, scale=None) -> float:
 
 def _snapshot(c: _IndiCascade):
     """The Python objects' state an INDI sample starts from."""
-    return (
-        copy.deepcopy(c.inner._rotor._diff._previous),
-        copy.deepcopy(c.inner._gyro._previous),
-        c.allocator._omega_prev.copy(),
-        copy.deepcopy(getattr(c, "tightener", None)),
-    )
+    return (*c.inner.difference_state, c.allocator.omega_prev, copy.deepcopy(getattr(c, "tightener", None)))
 
 
 def _restore(c: _IndiCascade, snap) -> None:
-    c.inner._rotor._diff._previous, c.inner._gyro._previous, c.allocator._omega_prev, tightener = (
-        copy.deepcopy(v) for v in snap
-    )
+    rotor_speed, rate, omega_prev, tightener = (copy.deepcopy(v) for v in snap)
+    c.inner.reset(rotor_speed=rotor_speed, rate=rate)
+    c.allocator.reset(omega_prev=omega_prev)
     if tightener is not None:
         c.tightener = tightener
 

@@ -66,6 +66,11 @@ class FiniteDifference:
         taken against it."""
         self._previous = None if value is None else np.array(value, dtype=float).reshape(self.size)
 
+    @property
+    def previous(self) -> np.ndarray | None:
+        """The stored sample (size,) the next derivative is taken against (a copy), or None."""
+        return None if self._previous is None else self._previous.copy()
+
     def update(self, value: np.ndarray) -> np.ndarray:
         """Store ``value`` (size,) and return its derivative estimate (size,) [unit/s]."""
         value = np.array(value, dtype=float).reshape(self.size)
@@ -93,6 +98,11 @@ class RotorWrenchEstimator:
 
     def reset(self, rotor_speed: np.ndarray | None = None) -> None:
         self._diff.reset(rotor_speed)
+
+    @property
+    def previous_speed(self) -> np.ndarray | None:
+        """The previous filtered rotor speed ω_{f,k-1} (4,) [rad/s] (a copy), or None."""
+        return self._diff.previous
 
     def update(self, rotor_speed: np.ndarray) -> RotorWrench:
         """``rotor_speed``: filtered ω_f (4,) [rad/s]."""

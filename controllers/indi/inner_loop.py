@@ -85,6 +85,12 @@ class _IndiBase:
         self._rotor.reset(rotor_speed)
         self._gyro.reset(rate)
 
+    @property
+    def difference_state(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The previous filtered rotor speed (4,) and gyro (3,) samples (copies; None: none yet),
+        what :meth:`reset` seeds."""
+        return self._rotor.previous_speed, self._gyro.previous
+
     def _measure(self, signals: FilteredSignals) -> tuple[np.ndarray, DisturbanceEstimate]:
         signals.check_finite()
         rate_dot_fd = self._gyro.update(signals.rate)
