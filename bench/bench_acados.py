@@ -369,26 +369,35 @@ def main() -> None:
         count = len(np.load(problems)["x0"])
         print(f"quadrotor NMPC, {count} problems of a tightly coupled RACE1 flight, {repeats} repetition(s)")
         print(f"  ({machine()})")
-        project = lambda: in_subprocess("replay_path", str(problems), "rti")  # noqa: E731
-        report(alternate(repeats, project, lambda cond_n: run_acados(problems, cond_n, cache)))
+        runners = {
+            "project": lambda: in_subprocess("replay_path", str(problems), "rti"),
+            "project conic": lambda: in_subprocess("replay_path", str(problems), "rti-conic"),
+            "acados N": lambda: run_acados(problems, 20, cache),
+            "acados 5": lambda: run_acados(problems, 5, cache),
+        }
+        report(alternate(repeats, runners))
         if not args.no_wing:
             wing = Path(tmp) / "wing.npz"
             solves = 100 if args.quick else 267
             record_wing(wing, solves)
             print(f"\nwing NMPC, {solves} closed-loop problems at U = 27 m/s, {repeats} repetition(s) ({machine()})")
-            project = lambda: in_subprocess_here("wing_replay", str(wing))  # noqa: E731
-            peer = lambda cond_n: run_acados(wing, cond_n, cache, "wing_acados_replay")  # noqa: E731
-            report(alternate(repeats, project, peer), unit="rad")
+            runners = {
+                "project": lambda: in_subprocess_here("wing_replay", str(wing)),
+                "acados N": lambda: run_acados(wing, 20, cache, "wing_acados_replay"),
+                "acados 5": lambda: run_acados(wing, 5, cache, "wing_acados_replay"),
+            }
+            report(alternate(repeats, runners), unit="rad")
 
 
-def alternate(repeats: int, project, peer) -> dict[str, list[dict]]:
-    """``repeats`` rounds of the project and acados at condensing N and 5, each in its own
-    process, the order turned every round -> results per solver and round."""
-    runs: dict[str, list[dict]] = {"project": [], "acados N": [], "acados 5": []}
+def alternate(repeats: int, runners: dict) -> dict[str, list[dict]]:
+    """``repeats`` rounds of every runner (name -> a call that runs one process and returns its
+    results), the order turned every round -> results per runner and round."""
+    runs: dict[str, list[dict]] = {name: [] for name in runners}
     order = list(runs)
     for rep in range(repeats):
-        for name in order[rep % 3 :] + order[: rep % 3]:
-            runs[name].append(project() if name == "project" else peer(20 if name == "acados N" else 5))
+        turn = rep % len(order)
+        for name in order[turn:] + order[:turn]:
+            runs[name].append(runners[name]())
         print(f"  repetition {rep + 1} done ({machine()})", flush=True)
     return runs
 
@@ -422,14 +431,21 @@ def report(runs: dict[str, list[dict]], unit: str = "N") -> None:
                 f"{np.median(du):25.2e} {du.max():9.2e} {bad:9d}"
             )
     print("\n  project / acados (median of the repetitions; min-max of the per-repetition ratios)")
-    for peer in ("acados N", "acados 5"):
-        for label, q in (("median", 50), ("p99", 99)):
-            ratios = [np.percentile(p["times"], q) / np.percentile(a["times"], q) for p, a in zip(project, runs[peer])]
-            print(f"    {peer:9s} {label:6s} {np.median(ratios):5.2f}x  ({min(ratios):.2f}-{max(ratios):.2f})")
+    for mine in (name for name in runs if name.startswith("project")):
+        for peer in ("acados N", "acados 5"):
+            for label, q in (("median", 50), ("p99", 99)):
+                ratios = [
+                    np.percentile(p["times"], q) / np.percentile(a["times"], q) for p, a in zip(runs[mine], runs[peer])
+                ]
+                print(
+                    f"    {mine:13s} / {peer:9s} {label:6s} {np.median(ratios):5.2f}x  "
+                    f"({min(ratios):.2f}-{max(ratios):.2f})"
+                )
     print(
-        "  (project: solve() wall time, Python and its warm start included; acados: its time_tot, the C solve;"
-        " py wall: acados through its Python interface, its warm start included; QP iter: acados' HPIPM"
-        " iterations, the project's casadi conic inside an MX Function reports none)"
+        "  (project: solve() wall time, Python and its warm start included, on HPIPM's OCP interface"
+        " (controllers/nmpc/hpipm_ocp.py, condensed to NMPCConfig.qp_condensing stages) or on casadi's conic"
+        " layer; acados: its time_tot, the C solve; py wall: acados through its Python interface, its warm"
+        " start included; QP iter: HPIPM's iterations, which the conic layer inside an MX Function does not report)"
     )
 
 

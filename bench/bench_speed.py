@@ -72,14 +72,17 @@ def record_problems(path: Path, n: int) -> None:
 
 
 def replay(path: Path, solver_name: str) -> dict:
-    """Solve the recorded problems in order with one solver -> times [s] and u0s."""
+    """Solve the recorded problems in order with one solver -> times [s], u0s and (HPIPM's OCP
+    interface) QP iterations. ``solver_name``: "ipopt", "rti" (the default NMPC: HPIPM's OCP
+    interface) or "rti-conic" (casadi's conic layer over HPIPM)."""
     from controllers.nmpc import IpoptNMPC, NMPCConfig, QuadrotorNMPC, blasfeo
     from testbed.core.quadrotor_params import QuadrotorParams
 
     problems = dict(np.load(path))  # in memory: reading the npz per problem would time the zip too
     cls = IpoptNMPC if solver_name == "ipopt" else QuadrotorNMPC
-    solver = cls(QuadrotorParams(), NMPCConfig())
-    times, u0 = [], []
+    solver = cls(QuadrotorParams(), NMPCConfig(qp_interface="conic" if solver_name == "rti-conic" else "ocp"))
+    ocp = getattr(solver, "_ocp", None)
+    times, u0, qp_iter = [], [], []
     for i in range(len(problems["x0"])):
         lo, hi = problems["u_lo"][i], problems["u_hi"][i]
         bounds = None if np.isnan(lo).any() else (lo, hi)
@@ -92,7 +95,10 @@ def replay(path: Path, solver_name: str) -> dict:
         )
         times.append(sol.solve_time)
         u0.append(sol.u0.tolist())
-    return {"times": times, "u0": u0, "blasfeo_avx2": blasfeo.activate()}
+        if ocp is not None:
+            qp_iter.append(float(ocp.stats[0]))
+    out = {"times": times, "u0": u0, "blasfeo_avx2": blasfeo.activate()}
+    return out | ({"qp_iter": qp_iter} if ocp is not None else {})
 
 
 def in_subprocess(function: str, *args, env: dict | None = None) -> dict:
@@ -117,6 +123,7 @@ def section_nmpc(quick: bool) -> None:
         record_problems(path, n)
         results = {
             "rti (AVX2 BLASFEO)": in_subprocess("replay_path", str(path), "rti"),
+            "rti, casadi's conic layer (AVX2 BLASFEO)": in_subprocess("replay_path", str(path), "rti-conic"),
             "rti (generic BLASFEO)": in_subprocess("replay_path", str(path), "rti", env={"TESTBED_BLASFEO": "generic"}),
             "ipopt": in_subprocess("replay_path", str(path), "ipopt"),
         }

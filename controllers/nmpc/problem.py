@@ -76,6 +76,10 @@ class NMPCConfig:
     slack_l2: float = 1.0e2  # ρ2, per (rad/s)^2
     sqp_iterations: int = 1  # fast solver: 1 = real-time iteration
     qp_solver: str = "hpipm"  # casadi conic plugin (hpipm: fastest)
+    # hpipm only: "ocp" = HPIPM's own OCP-QP interface (controllers/nmpc/hpipm_ocp.py, compiled; falls
+    # back to "conic" where it cannot be built), "conic" = casadi's conic layer over HPIPM
+    qp_interface: str = "ocp"
+    qp_condensing: int = 5  # "ocp": stages of the QP after HPIPM's partial condensing (>= steps: none)
     compile: bool = True  # fast solver: compile linearisation (cached)
     ipopt_tol: float = 1e-8  # reference solver's tolerance (Ipopt's tol)
     ipopt_max_iter: int = 200  # reference solver's iteration cap
@@ -91,6 +95,10 @@ class NMPCConfig:
             raise TestbedError(f"NMPCConfig.cost_scaling must be 'summed' or 'integrated', got {self.cost_scaling!r}")
         if not (self.slack_l1 > 0 and self.slack_l2 > 0):
             raise TestbedError("NMPCConfig: slack_l1 and slack_l2 must be > 0 (soft rate bound)")
+        if self.qp_interface not in ("ocp", "conic"):
+            raise TestbedError(f"NMPCConfig.qp_interface must be 'ocp' or 'conic', got {self.qp_interface!r}")
+        if self.qp_condensing < 1:
+            raise TestbedError(f"NMPCConfig.qp_condensing must be >= 1 (stages after condensing), got {self.qp_condensing!r}")
         if self.sqp_iterations < 1:
             raise TestbedError("NMPCConfig.sqp_iterations must be >= 1 (1 = RTI)")
 

@@ -78,19 +78,23 @@ def triplet_permutation(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray
     return m.sparsity(), np.asarray(m.nonzeros(), dtype=int) - 1
 
 
-def build_qp_function(params: QuadrotorParams, config: NMPCConfig) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
-    """qp_data(w, x0, p, u_lo, u_hi, rate) -> (H, g, A, lba, uba, lbx, ubx) of the QP in Δw.
+def stage_functions(params: QuadrotorParams, config: NMPCConfig, *, dense: bool = False) -> tuple[ca.Function, ...]:
+    """The Gauss-Newton QP of one stage and of the terminal cost, symbolic, the one source of both
+    QP interfaces -> (stage, terminal, H sparsity, Jacobian sparsity, terminal H sparsity).
 
-    H and A are returned as nonzero vectors of the two returned sparsities; ``p`` as in
-    :func:`controllers.nmpc.problem.pack_parameters`; u_lo/u_hi (N*4) row-major; rate (N).
+    stage(z, xn, xr, ur, ulo, uhi, rb) -> (H, g, J, lba, uba, lbz, ubz) for the stage block
+    z = [x_k, u_k, s_{k+1}] (18) and xn = x_{k+1}: H (18 x 18) and g of the stage cost in Δz, J
+    (19 x 31) the rows [dynamics defect (13), rate rows (6)] in [Δz, Δxn], their bounds, the
+    boxes of Δz; terminal(xN, xrN) -> (H_N, g_N). ``dense``: H, J and H_N as dense column-major
+    matrices (HPIPM's OCP interface, :mod:`controllers.nmpc.hpipm_ocp`), else their nonzeros.
     """
-    n = config.steps
     F = rk4_step(params, config.dt)
     sq = np.sqrt(config.stage_cost_scale * np.asarray(config.state_weights, float))
     sq_n = np.sqrt(np.asarray(config.terminal_weights, float))
     sq_u = np.sqrt(config.stage_cost_scale * np.asarray(config.input_weights, float))
+    out = (lambda m: ca.densify(m)) if dense else (lambda m: ca.vertcat(*m.nonzeros()))  # noqa: E731
+    prefix = "nmpc_ocp" if dense else "nmpc"
 
-    # ---- one stage, symbolic -----------------------------------------------------------
     z, xn = ca.SX.sym("z", NZ), ca.SX.sym("xn", NX)
     xr, ur = ca.SX.sym("xr", NX), ca.SX.sym("ur", NU)
     ulo, uhi, rb = ca.SX.sym("ulo", NU), ca.SX.sym("uhi", NU), ca.SX.sym("rb")
@@ -108,24 +112,34 @@ def build_qp_function(params: QuadrotorParams, config: NMPCConfig) -> tuple[ca.F
     lbz = ca.vertcat(-ca.inf * ca.DM.ones(NX), ulo - u, -s)
     ubz = ca.vertcat(ca.inf * ca.DM.ones(NX), uhi - u, ca.inf)
     stage = ca.Function(
-        "nmpc_stage",
-        [z, xn, xr, ur, ulo, uhi, rb],
-        [ca.vertcat(*hess.nonzeros()), grad, ca.vertcat(*jac.nonzeros()), lba, uba, lbz, ubz],
+        f"{prefix}_stage", [z, xn, xr, ur, ulo, uhi, rb], [out(hess), grad, out(jac), lba, uba, lbz, ubz]
     )
     xt, xrt = ca.SX.sym("xN", NX), ca.SX.sym("xrN", NX)
     rt = sq_n * state_error(xt, xrt)
     jt = ca.jacobian(rt, xt)
     hess_t = 2 * ca.mtimes(jt.T, jt)
-    terminal = ca.Function("nmpc_terminal", [xt, xrt], [ca.vertcat(*hess_t.nonzeros()), 2 * ca.mtimes(jt.T, rt)])
+    terminal = ca.Function(f"{prefix}_terminal", [xt, xrt], [out(hess_t), 2 * ca.mtimes(jt.T, rt)])
+    return stage, terminal, hess.sparsity(), jac.sparsity(), hess_t.sparsity()
+
+
+def build_qp_function(params: QuadrotorParams, config: NMPCConfig) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
+    """qp_data(w, x0, p, u_lo, u_hi, rate) -> (H, g, A, lba, uba, lbx, ubx) of the QP in Δw, in
+    casadi's stacked conic form (the stages of :func:`stage_functions` scattered into it).
+
+    H and A are returned as nonzero vectors of the two returned sparsities; ``p`` as in
+    :func:`controllers.nmpc.problem.pack_parameters`; u_lo/u_hi (N*4) row-major; rate (N).
+    """
+    n = config.steps
+    stage, terminal, hess_sp, jac_sp, hess_t_sp = stage_functions(params, config)
 
     # ---- global sparsity and the permutations from stage nonzeros ----------------------
     nw, ng = n * NZ + NX, n * (NX + NG)
-    hr, hc = hess.sparsity().get_triplet()
-    tr, tc = hess_t.sparsity().get_triplet()
+    hr, hc = hess_sp.get_triplet()
+    tr, tc = hess_t_sp.get_triplet()
     rows = np.concatenate([np.add(hr, k * NZ) for k in range(n)] + [np.add(tr, n * NZ)])
     cols = np.concatenate([np.add(hc, k * NZ) for k in range(n)] + [np.add(tc, n * NZ)])
     h_sp, h_perm = triplet_permutation(nw, nw, rows, cols)
-    ar, ac = map(np.asarray, jac.sparsity().get_triplet())
+    ar, ac = map(np.asarray, jac_sp.get_triplet())
     rows = np.concatenate([ar + k * (NX + NG) for k in range(n)])
     cols = np.concatenate([np.where(ac < NZ, ac + k * NZ, ac - NZ + (k + 1) * NZ) for k in range(n)])
     a_sp, a_perm = triplet_permutation(ng, nw, rows, cols)
@@ -279,35 +293,49 @@ class QuadrotorNMPC(NMPCSolverBase):
                 f"NMPCConfig.qp_solver {config.qp_solver!r} is not a casadi conic "
                 f"plugin of this install; use 'hpipm' (or osqp, qrqp, proxqp)"
             )
-        qp_data, h_sp, a_sp = build_qp_function(params, config)
-        opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
-        qp = ca.conic("nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
-        self._step_data = compiled(qp_data, enabled=config.compile)
-        self._step = build_step_function(self._step_data, qp, h_sp, a_sp)
         n = config.steps
-        self._args, results, self._buf, self._eval = bind_buffer(self._step)
-        self._w_in, self._x0_in, self._p_in, self._ulo_in, self._uhi_in, self._rate_in = self._args
-        self._w_next, self._kkt, self._qp_cost = results
-        # HPIPM's "speed" mode on the AVX2 BLASFEO leaves a few hard QPs above the KKT tolerance that
-        # it meets on casadi's generic BLASFEO (tests/test_nmpc.py, rate bound active from a spin):
-        # there, such an iteration is solved again in "balance" mode (which meets it on both). On
-        # the generic BLASFEO there is no balance-mode re-solve. On both, a QP that is still not
-        # solved gets one "robust"-mode retry per solve before the solve falls back: in closed-loop
-        # Table VIII runs speed mode misses a few QPs (stationarity 1e-2 to 3, infeasibility 1e-15)
-        # that robust mode solves to residuals below 1e-5 (tests/test_speed22_retry.py: its answer
-        # against OSQP's and Ipopt's).
         hpipm = config.qp_solver == "hpipm"
-        self._retry_parts = (self._step_data, h_sp, a_sp) if hpipm else None
-        self._balance = hpipm and blasfeo.activate()
+        self._ocp = _ocp_qp(params, config, self.layout.nw) if hpipm and config.qp_interface == "ocp" else None
+        if self._ocp is not None:  # HPIPM's OCP interface: the QP built and solved in C
+            qp = self._ocp
+            self._w_in, self._x0_in, self._p_in = qp.w, qp.x0, qp.p
+            self._ulo_in, self._uhi_in, self._rate_in = qp.u_lo, qp.u_hi, qp.rate
+            self._w_next, self._kkt = qp.w_next, qp.kkt
+            self._eval = self._ocp_step
+            self._retry_parts = None
+            self._balance = True  # a near miss re-solved in balance mode (the same QP: no linearisation)
+            h_nnz = a_nnz = "-"
+        else:
+            qp_data, h_sp, a_sp = build_qp_function(params, config)
+            opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
+            qp = ca.conic("nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
+            self._step_data = compiled(qp_data, enabled=config.compile)
+            self._step = build_step_function(self._step_data, qp, h_sp, a_sp)
+            self._args, results, self._buf, self._eval = bind_buffer(self._step)
+            self._w_in, self._x0_in, self._p_in, self._ulo_in, self._uhi_in, self._rate_in = self._args
+            self._w_next, self._kkt, self._qp_cost = results
+            # HPIPM's "speed" mode on the AVX2 BLASFEO leaves a few hard QPs above the KKT tolerance that
+            # it meets on casadi's generic BLASFEO (tests/test_nmpc.py, rate bound active from a spin):
+            # there, such an iteration is solved again in "balance" mode (which meets it on both). On
+            # the generic BLASFEO there is no balance-mode re-solve. On both, a QP that is still not
+            # solved gets one "robust"-mode retry per solve before the solve falls back: in closed-loop
+            # Table VIII runs speed mode misses a few QPs (stationarity 1e-2 to 3, infeasibility 1e-15)
+            # that robust mode solves to residuals below 1e-5 (tests/test_speed22_retry.py: its answer
+            # against OSQP's and Ipopt's).
+            self._retry_parts = (self._step_data, h_sp, a_sp) if hpipm else None
+            self._balance = hpipm and blasfeo.activate()
+            h_nnz, a_nnz = h_sp.nnz(), a_sp.nnz()
+        self._robust_available = hpipm
         self._resolvers: dict[str, tuple] = {}  # HPIPM mode -> bound step function, built on first use
         assert self._p_in.size == NX * (n + 1) + NU * n
         logger.debug(
-            "RTI NMPC: %d variables, %d constraints, QP %s, H %d nnz, A %d nnz",
+            "RTI NMPC: %d variables, %d constraints, QP %s (%s), H %s nnz, A %s nnz",
             self.layout.nw,
             self.layout.ng,
             config.qp_solver,
-            h_sp.nnz(),
-            a_sp.nnz(),
+            "OCP interface" if self._ocp is not None else "conic",
+            h_nnz,
+            a_nnz,
         )
 
     def _solve(
@@ -335,8 +363,18 @@ class QuadrotorNMPC(NMPCSolverBase):
             self.config.sqp_iterations,
             self.config.qp_solver,
             retry=self._retry if self._balance else None,
-            robust=self._robust if self._retry_parts is not None else None,
+            robust=self._robust if self._robust_available else None,
         )
+
+    @property
+    def qp_interface(self) -> str:
+        """The QP interface in use: "ocp" (HPIPM's own, compiled) or "conic" (casadi's)."""
+        return "ocp" if self._ocp is not None else "conic"
+
+    def _ocp_step(self) -> None:
+        """One SQP iteration on HPIPM's OCP interface: the QP at ``_w_in``, solved in speed mode."""
+        self._ocp.linearise()
+        self._ocp.solve("speed")
 
     def _retry(self) -> None:
         """The current SQP iteration again with HPIPM in "balance" mode, into the same results."""
@@ -350,6 +388,12 @@ class QuadrotorNMPC(NMPCSolverBase):
     def _resolve(self, mode: str, iter_max: int) -> None:
         """The current SQP iteration again with HPIPM in ``mode``; its step function is built on
         first use (once per solver: not counted in the retry time, which is the QP's own)."""
+        if self._ocp is not None:  # the same QP again, in another mode
+            start = time.perf_counter()
+            self._ocp.solve(mode)
+            self._retries.count += 1
+            self._retries.time += time.perf_counter() - start
+            return
         if mode not in self._resolvers:
             qp_data, h_sp, a_sp = self._retry_parts
             opts = dict(QP_OPTIONS["hpipm"], error_on_fail=False)
@@ -364,3 +408,18 @@ class QuadrotorNMPC(NMPCSolverBase):
         self._w_next[:], self._kkt[:], self._qp_cost[:] = results
         self._retries.count += 1
         self._retries.time += time.perf_counter() - start
+
+
+def _ocp_qp(params: QuadrotorParams, config: NMPCConfig, nw: int):
+    """The :class:`controllers.nmpc.hpipm_ocp.OcpQp` of this problem, or None where it cannot be
+    built (``TESTBED_NATIVE_QP=0``, ``compile=False``, no compiler or headers: the conic path runs)."""
+    from controllers.nmpc import hpipm_ocp
+
+    if not config.compile or not hpipm_ocp.enabled():
+        return None
+    stage, terminal, *_ = stage_functions(params, config, dense=True)
+    lib = hpipm_ocp.build(stage, terminal)
+    if lib is None:
+        return None
+    caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)
+    return hpipm_ocp.OcpQp(lib, config.steps, nw, config.qp_condensing, QP_OPTIONS["hpipm"]["inf"], caps)

@@ -61,17 +61,20 @@ def cache_key(compiler: str, flags: tuple[str, ...], source: str) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
-def build_library(name: str, source: str, *, extra_flags: tuple[str, ...] = ()) -> Path | None:
+def build_library(
+    name: str, source: str, *, extra_flags: tuple[str, ...] = (), link_flags: tuple[str, ...] = ()
+) -> Path | None:
     """C ``source`` built once into a shared library in :func:`cache_dir` (keyed by
     :func:`cache_key`) -> its path, or None (with a warning) when there is no compiler or the
-    build fails."""
+    build fails. ``extra_flags`` go before the source (``-I``, ``-D``), ``link_flags`` after it
+    (``-L``, ``-l``: libraries must follow the objects that use them)."""
     compiler = os.environ.get("CC", "cc")
     if shutil.which(compiler) is None:
         logger.warning("no C compiler %r on PATH: %s runs interpreted (slower)", compiler, name)
         _LOADED[name] = f"python: no C compiler {compiler!r}"
         return None
     flags = (*CFLAGS, *extra_flags)
-    key = cache_key(compiler, flags, source)
+    key = cache_key(compiler, (*flags, *link_flags), source)
     library = cache_dir() / f"{name}_{key[:20]}.so"
     try:
         if not library.exists():
@@ -81,7 +84,7 @@ def build_library(name: str, source: str, *, extra_flags: tuple[str, ...] = ()) 
                 c_file.write_text(source)
                 out = Path(tmp) / library.name
                 subprocess.run(
-                    [compiler, *flags, str(c_file), "-o", str(out), "-lm"],
+                    [compiler, *flags, str(c_file), "-o", str(out), *link_flags, "-lm"],
                     check=True,
                     capture_output=True,
                     text=True,

@@ -53,6 +53,7 @@ COMPILED_PATHS = {
     "native_force_model": ("quadrotor_passive", "TESTBED_NATIVE_PLANT"),  # harness/plants/quadrotor_native.py
     "native_sensor_filter": ("sensor_filter", "TESTBED_NATIVE_SENSORS"),  # harness/sensor_filter.py
     "blasfeo": ("blasfeo", "TESTBED_BLASFEO"),  # controllers/nmpc/blasfeo.py (HPIPM's BLASFEO)
+    "native_nmpc_qp": ("nmpc_ocp", "TESTBED_NATIVE_QP"),  # controllers/nmpc/hpipm_ocp.py (else casadi's conic layer)
 }
 
 

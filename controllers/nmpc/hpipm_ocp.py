@@ -1,0 +1,118 @@
+"""The quadrotor NMPC's QP on HPIPM's own OCP-QP interface (stage-wise, partial condensing), in C.
+
+casadi's conic layer hands HPIPM the QP in stacked form and HPIPM gets every variable's bound
+(infinite ones as +-1e4), the whole QP is rebuilt through an MX Function per solve, and the KKT
+check runs in casadi's MX virtual machine. Here one compiled library holds casadi's generated
+code of the stage linearisation (:func:`controllers.nmpc.rti.stage_functions`, dense outputs:
+the same symbolic stage as the conic path) and ``hpipm_ocp.c``, which writes each stage's
+matrices into HPIPM's ``d_ocp_qp`` (x_k, u_k = [thrusts, slack], the rate rows as general
+constraints, x_0 as an equality box, no bounds on x_1..x_N), partially condenses it to
+``condensing`` stages (``d_part_cond_qp``), solves it (``d_ocp_qp_ipm``, the project's speed
+mode with its balance and robust re-solves), expands the solution and computes the KKT residuals
+of the full QP with HPIPM's residual routine. It is the QP of acados' SQP-RTI with
+PARTIAL_CONDENSING_HPIPM (bench/bench_acados.py), on the same HPIPM and BLASFEO the conic
+plugin uses (:mod:`controllers.nmpc.blasfeo`), built against casadi's shipped HPIPM headers.
+
+:func:`build` gives None (the caller keeps the conic path, slower, same QP solutions to the
+solver's tolerance) where there is no compiler, the headers or ``libhpipm.so`` are missing, or
+the library does not load (one warning).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+import weakref
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from controllers.nmpc import blasfeo
+from testbed.core.cbuild import build_library, load_library, record
+
+logger = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("hpipm_ocp.c")
+MODES = {"speed": 0, "balance": 1, "robust": 2}
+_SYMBOLS = ("ocp_new", "ocp_free", "ocp_linearise", "ocp_solve")
+
+
+def enabled() -> bool:
+    """False where ``TESTBED_NATIVE_QP=0`` asks for casadi's conic layer."""
+    if os.environ.get("TESTBED_NATIVE_QP", "1") == "0":
+        record("nmpc_ocp", "python: TESTBED_NATIVE_QP=0 (casadi's conic layer)")
+        return False
+    return True
+
+
+def hpipm_dir() -> Path:
+    """The folder of the ``libhpipm.so`` this process's HPIPM plugin uses (the AVX2 one where
+    :func:`controllers.nmpc.blasfeo.activate` put it, else casadi's own)."""
+    return blasfeo.plugin_dir() if blasfeo.activate() else Path(ca.__file__).parent
+
+
+def build(stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL | None:
+    """The compiled library of ``stage`` and ``terminal`` (dense, named ``nmpc_ocp_stage`` and
+    ``nmpc_ocp_terminal``) with ``hpipm_ocp.c`` -> the loaded library, or None (why: logged)."""
+    include = Path(ca.__file__).parent / "include"
+    lib_dir = hpipm_dir()
+    missing = [str(f) for f in (include / "hpipm_d_ocp_qp_ipm.h", lib_dir / "libhpipm.so") if not f.exists()]
+    if missing:
+        logger.warning("HPIPM's OCP interface needs %s; the NMPC uses casadi's conic layer", ", ".join(missing))
+        record("nmpc_ocp", f"python: missing {', '.join(missing)}")
+        return None
+    gen = ca.CodeGenerator("nmpc_ocp.c", {"with_header": False})
+    gen.add(stage)
+    gen.add(terminal)
+    path = build_library(
+        "nmpc_ocp",
+        gen.dump() + SOURCE.read_text(),
+        extra_flags=(f"-I{include}",),
+        link_flags=(f"-L{lib_dir}", "-l:libhpipm.so", f"-Wl,-rpath,{lib_dir}"),
+    )
+    lib = load_library(path, *_SYMBOLS)
+    if lib is None:
+        return None
+    lib.ocp_new.restype = ctypes.c_void_p
+    lib.ocp_new.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.POINTER(ctypes.c_int)]
+    lib.ocp_free.restype = None
+    lib.ocp_free.argtypes = [ctypes.c_void_p]
+    lib.ocp_linearise.restype = None
+    lib.ocp_linearise.argtypes = [ctypes.c_void_p] * 7
+    lib.ocp_solve.restype = ctypes.c_int
+    lib.ocp_solve.argtypes = [ctypes.c_void_p, ctypes.c_int] + [ctypes.c_void_p] * 4
+    return lib
+
+
+class OcpQp:
+    """One horizon's QP in HPIPM's OCP interface, bound to preallocated arrays.
+
+    Write the SQP iterate and the problem into ``w``, ``x0``, ``p``, ``u_lo``, ``u_hi``, ``rate``
+    (shapes as :func:`controllers.nmpc.rti.build_qp_function`'s inputs), call :meth:`linearise`
+    once, then :meth:`solve` (again in another mode to re-solve the same QP); read ``w_next``,
+    ``kkt`` (3) and ``stats`` = [IPM iterations, HPIPM status].
+    """
+
+    def __init__(self, lib: ctypes.CDLL, steps: int, nw: int, condensing: int, inf: float, iter_max: tuple[int, int, int]):
+        caps = (ctypes.c_int * 3)(*iter_max)
+        handle = lib.ocp_new(steps, condensing, inf, caps)
+        if not handle:
+            raise MemoryError(f"HPIPM's OCP QP for N = {steps}, condensed to {condensing}, could not be set up")
+        self._lib, self._handle = lib, handle
+        self._finalizer = weakref.finalize(self, lib.ocp_free, handle)
+        self.w, self.w_next = np.zeros(nw), np.zeros(nw)
+        self.x0, self.p = np.zeros(13), np.zeros(13 * (steps + 1) + 4 * steps)
+        self.u_lo, self.u_hi, self.rate = np.zeros(4 * steps), np.zeros(4 * steps), np.zeros(steps)
+        self.kkt, self.stats = np.zeros(3), np.zeros(2)
+        self._in = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.u_lo, self.u_hi, self.rate))
+        self._out = tuple(a.ctypes.data for a in (self.w, self.w_next, self.kkt, self.stats))
+
+    def linearise(self) -> None:
+        """The QP at ``w`` for the problem in the input arrays (condensed where set)."""
+        self._lib.ocp_linearise(self._handle, *self._in)
+
+    def solve(self, mode: str = "speed") -> int:
+        """Solve the last linearised QP in HPIPM's ``mode`` -> HPIPM's status (0: solved)."""
+        return self._lib.ocp_solve(self._handle, MODES[mode], *self._out)
