@@ -28,17 +28,17 @@ print("RESULT" + json.dumps(result.metadata["compiled_paths"]))
 def test_a_flight_records_its_compiled_paths():
     """A short tightly coupled flight in a fresh process with the INDI tick switched off: the
     plant's force model and the sensor filter ran compiled (their files exist), the INDI tick ran
-    in Python, the NMPC's linearisation is a compiled casadi function."""
+    in Python, the NMPC's QP is built and solved by the compiled HPIPM OCP-interface library
+    (the casadi linearisation inside it)."""
     env = {**os.environ, "TESTBED_NATIVE_TICK": "0", "MUJOCO_GL": "osmesa"}
     out = subprocess.run(
         [sys.executable, "-c", FLIGHT], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120, check=True
     ).stdout
     paths = json.loads(next(line for line in out.splitlines() if line.startswith("RESULT"))[6:])
     assert paths["native_indi_tick"] == "python: TESTBED_NATIVE_TICK=0"
-    for key in ("native_force_model", "native_sensor_filter"):
+    for key in ("native_force_model", "native_sensor_filter", "native_nmpc_qp"):
         assert Path(paths[key]).is_file() and Path(paths[key]).suffix == ".so", (key, paths[key])
     assert paths["blasfeo"].split(":")[0] in ("avx2", "generic")
-    assert Path(paths["casadi_codegen"]["nmpc_qp_data"]).is_file()
 
 
 def test_unused_and_failed_paths(monkeypatch):

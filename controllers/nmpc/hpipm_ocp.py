@@ -95,7 +95,9 @@ class OcpQp:
     ``kkt`` (3) and ``stats`` = [IPM iterations, HPIPM status].
     """
 
-    def __init__(self, lib: ctypes.CDLL, steps: int, nw: int, condensing: int, inf: float, iter_max: tuple[int, int, int]):
+    def __init__(
+        self, lib: ctypes.CDLL, steps: int, nw: int, condensing: int, inf: float, iter_max: tuple[int, int, int]
+    ):
         caps = (ctypes.c_int * 3)(*iter_max)
         handle = lib.ocp_new(steps, condensing, inf, caps)
         if not handle:

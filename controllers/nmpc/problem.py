@@ -98,7 +98,9 @@ class NMPCConfig:
         if self.qp_interface not in ("ocp", "conic"):
             raise TestbedError(f"NMPCConfig.qp_interface must be 'ocp' or 'conic', got {self.qp_interface!r}")
         if self.qp_condensing < 1:
-            raise TestbedError(f"NMPCConfig.qp_condensing must be >= 1 (stages after condensing), got {self.qp_condensing!r}")
+            raise TestbedError(
+                f"NMPCConfig.qp_condensing must be >= 1 (stages after condensing), got {self.qp_condensing!r}"
+            )
         if self.sqp_iterations < 1:
             raise TestbedError("NMPCConfig.sqp_iterations must be >= 1 (1 = RTI)")
 
