@@ -101,3 +101,32 @@ def test_x0_is_met_exactly_and_the_plan_is_the_qp_step():
         sol = solver.solve(x0, x_ref, u_ref, rate_bound=rate, u_bounds=bounds)
         np.testing.assert_allclose(sol.x_plan[0], x0, atol=1e-12)
         assert sol.x_plan.shape == (N + 1, NX)
+
+
+@pytest.mark.parametrize("condensing", [20, 5])
+def test_wing_ocp_interface_steps_equal_the_conic_layers(condensing: int):
+    """The wing NMPC (26) on the same C (5 states, 1 input, no general rows): RTI steps from
+    states across the flutter envelope's start region, cold then warm-started, agree with casadi's
+    conic layer to 1e-5 (rad, m, m/s, rad/s; a warm start carries each solver's own last digits,
+    1e-9 on the cold steps) where both are solved to residuals below 1e-8, the flap bound active
+    on some (a box written wrong moves the plans by 1 and more)."""
+    from controllers.wing import WingNMPC, WingNMPCConfig
+    from testbed.core.wing_params import wing_params
+
+    params = wing_params()
+    ocp = WingNMPC(params, WingNMPCConfig(qp_condensing=condensing))
+    conic = WingNMPC(params, WingNMPCConfig(qp_interface="conic"))
+    assert (ocp.qp_interface, conic.qp_interface) == ("ocp", "conic")
+    rng = np.random.default_rng(2)
+    diffs, bound_active = [], 0
+    for _ in range(30):
+        x0 = rng.normal(0.0, [0.005, 0.05, 0.05, 0.5, 0.02])
+        ocp.reset()
+        conic.reset()
+        for _ in range(3):  # a cold solve from u = 0, then warm starts (the plan's flap angles)
+            a, b = ocp.solve(x0, U=27.0), conic.solve(x0, U=27.0)
+            if a.success and b.success and max(ocp._kkt.max(), conic._kkt.max()) < 1e-8:
+                diffs.append(max(np.abs(a.u_plan - b.u_plan).max(), np.abs(a.x_plan - b.x_plan).max()))
+                bound_active += bool(np.abs(b.u_plan).max() > WingNMPCConfig().input_bound - 1e-6)
+    assert len(diffs) >= 60 and max(diffs) < 1e-5, max(diffs)
+    assert bound_active > 0

@@ -1,12 +1,14 @@
-/* One Gauss-Newton SQP iteration of the quadrotor NMPC (40) on HPIPM's own OCP-QP interface.
+/* One Gauss-Newton SQP iteration of an NMPC on HPIPM's own OCP-QP interface (the quadrotor's
+ * (40) and the wing's (26): controllers/nmpc/hpipm_ocp.py).
  *
- * Compiled after casadi's generated code of the stage linearisation (``nmpc_ocp_stage``, the
- * symbolic stage of controllers/nmpc/rti.py, dense outputs) and of the terminal cost
- * (``nmpc_ocp_terminal``): this file only moves their numbers into HPIPM's stage-wise QP, solves
- * it (Riccati interior point; partially condensed to ``n2`` stages when n2 < n) and reads the
- * step back. Stage k of HPIPM: x_k (13), u_k = [thrusts (4), rate slack s_{k+1}] (5), the 6 soft
- * rate rows as general constraints, boxes on u_k, x_0 fixed by an equality box; the terminal
- * stage has x_N only. Infinite bounds are replaced by +-``inf`` (as casadi's conic layer does).
+ * Compiled after casadi's generated code of the stage linearisation ``ocp_stage(z_k, x_{k+1},
+ * p_k) -> (H, g, J, lba, uba, lbz, ubz)`` (dense, column-major: the stage cost's Gauss-Newton
+ * Hessian and gradient in z_k = [x_k, u_k], the Jacobian of the rows [dynamics defect (nx),
+ * general rows (ng)] in [z_k, x_{k+1}], their bounds and the boxes of z_k) and of the terminal
+ * cost ``ocp_terminal(x_N, p_N) -> (H_N, g_N)``. This file only moves their numbers into HPIPM's
+ * stage-wise QP (x_0 fixed by an equality box, boxes on u_k, no bounds on x_1..x_N), solves it
+ * (Riccati interior point; partially condensed to ``n2`` stages when n2 < n) and reads the step
+ * back. Infinite bounds are replaced by +-``inf`` (as casadi's conic layer does).
  *
  * The QP's KKT residuals are computed on the full (uncondensed) QP from its solution by HPIPM's
  * residual routine: stationarity and complementarity divided by max(1, |gradient|inf), the
@@ -23,16 +25,7 @@
 #include "hpipm_d_ocp_qp_sol.h"
 #include "hpipm_d_part_cond.h"
 
-enum {
-    OCP_NX = 13,              /* states */
-    OCP_NU = 5,               /* thrusts and the stage's rate slack */
-    OCP_NZ = 18,              /* casadi stage block [x_k, u_k, s_{k+1}] */
-    OCP_NC = 19,              /* stage rows: 13 dynamics defects, 6 rate rows */
-    OCP_NG = 6,               /* rate rows */
-    OCP_NJ = OCP_NZ + OCP_NX, /* columns of the stage Jacobian: [z_k, x_{k+1}] */
-    OCP_NP = 4,               /* thrusts in casadi's stage block */
-    OCP_MODES = 3             /* speed, balance, robust */
-};
+enum { OCP_MODES = 3 /* speed, balance, robust */ };
 
 typedef struct {
     struct d_ocp_qp_ipm_arg arg;
@@ -40,7 +33,7 @@ typedef struct {
 } OcpMode;
 
 typedef struct {
-    int n, n2;
+    int n, n2, nx, nu, ng, np, npt, nz, nc, nj;
     double inf, gnorm;
     struct d_ocp_qp_dim dim, dim2;
     struct d_ocp_qp qp, qp2;
@@ -51,22 +44,22 @@ typedef struct {
     struct d_ocp_qp_res_ws res_ws;
     OcpMode modes[OCP_MODES];
     int block_size[64];
-    void *mem[16];
+    void *mem[24];
     int n_mem;
     /* casadi work vectors */
     const casadi_real *cs_arg[16];
     casadi_real *cs_res[16];
     casadi_int cs_iw[256];
     casadi_real *cs_w;
-    /* one stage's dense outputs */
-    double H[OCP_NZ * OCP_NZ], g[OCP_NZ], J[OCP_NC * OCP_NJ];
-    double lba[OCP_NC], uba[OCP_NC], lbz[OCP_NZ], ubz[OCP_NZ];
-    double HN[OCP_NX * OCP_NX], gN[OCP_NX];
+    /* one stage's outputs (dense, column-major) and HPIPM's blocks, in one allocation */
+    double *H, *g, *J, *lba, *uba, *lbz, *ubz, *HN, *gN;
+    double *A, *B, *b, *Q, *S, *R, *q, *r, *C, *D, *lg, *ug, *lbu, *ubu, *d0, *step;
+    int *idx;
 } Ocp;
 
 static void *ocp_alloc(Ocp *s, size_t size) {
     void *p = NULL;
-    if (s->n_mem >= 16 || posix_memalign(&p, 64, size + 64) != 0) return NULL;
+    if (s->n_mem >= 24 || posix_memalign(&p, 64, size + 64) != 0) return NULL;
     memset(p, 0, size + 64);
     s->mem[s->n_mem++] = p;
     return p;
@@ -97,33 +90,70 @@ static int ocp_make_modes(Ocp *s, struct d_ocp_qp_dim *dim, const int *iter_max)
     return 0;
 }
 
-/* The solver for horizon n, condensed to n2 stages (n2 >= n: not condensed), infinite bounds
- * replaced by +-inf, iteration caps per mode (speed, balance, robust); NULL on failure. */
-void *ocp_new(int n, int n2, double inf, const int *iter_max) {
+/* The solver for horizon n with nx states, nu inputs (the stage block after x_k in the casadi
+ * stage: z_k = [x_k, u_k], nz = nx + nu), ng general rows per stage, np stage and npt terminal
+ * parameters; condensed to n2 stages (n2 >= n: not condensed); infinite bounds replaced by
+ * +-inf; iteration caps per mode (speed, balance, robust). NULL on failure. */
+void *ocp_new(int n, int n2, int nx, int nu, int ng, int np, int npt, double inf, const int *iter_max) {
     casadi_int sz_arg, sz_res, sz_iw, sz_w, t_arg, t_res, t_iw, t_w;
-    if (n < 1 || n > 62) return NULL;
-    nmpc_ocp_stage_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    nmpc_ocp_terminal_work(&t_arg, &t_res, &t_iw, &t_w);
+    if (n < 1 || n > 62 || nx < 1 || nu < 1 || ng < 0) return NULL;
+    ocp_stage_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    ocp_terminal_work(&t_arg, &t_res, &t_iw, &t_w);
     if (sz_arg > 16 || sz_res > 16 || t_arg > 16 || t_res > 16 || sz_iw > 256 || t_iw > 256) return NULL;
     Ocp *s = (Ocp *)calloc(1, sizeof(Ocp));
     if (s == NULL) return NULL;
     s->cs_w = (casadi_real *)calloc((size_t)(sz_w > t_w ? sz_w : t_w) + 1, sizeof(casadi_real));
     s->n = n;
     s->n2 = n2 < n ? n2 : n;
+    s->nx = nx, s->nu = nu, s->ng = ng, s->np = np, s->npt = npt;
+    s->nz = nx + nu, s->nc = nx + ng, s->nj = s->nz + nx;
     s->inf = inf;
+    const int nz = s->nz, nc = s->nc;
+    size_t doubles = (size_t)nz * nz + nz + (size_t)nc * s->nj + 2 * nc + 2 * nz + (size_t)nx * nx + nx /* stage */
+                     + (size_t)nx * nx + (size_t)nx * nu + nx + (size_t)nx * nx + (size_t)nu * nx + (size_t)nu * nu
+                     + nx + nu + (size_t)ng * nx + (size_t)ng * nu + 2 * ng + 2 * nu + 2 * nx + nu /* blocks, d0, step */;
+    double *buf = (double *)ocp_alloc(s, doubles * sizeof(double));
+    int *ibuf = (int *)ocp_alloc(s, (size_t)(nx > nu ? nx : nu) * sizeof(int));
+    if (s->cs_w == NULL || buf == NULL || ibuf == NULL) goto fail;
+    s->H = buf, buf += nz * nz;
+    s->g = buf, buf += nz;
+    s->J = buf, buf += nc * s->nj;
+    s->lba = buf, buf += nc;
+    s->uba = buf, buf += nc;
+    s->lbz = buf, buf += nz;
+    s->ubz = buf, buf += nz;
+    s->HN = buf, buf += nx * nx;
+    s->gN = buf, buf += nx;
+    s->A = buf, buf += nx * nx;
+    s->B = buf, buf += nx * nu;
+    s->b = buf, buf += nx;
+    s->Q = buf, buf += nx * nx;
+    s->S = buf, buf += nu * nx;
+    s->R = buf, buf += nu * nu;
+    s->q = buf, buf += nx;
+    s->r = buf, buf += nu;
+    s->C = buf, buf += ng * nx;
+    s->D = buf, buf += ng * nu;
+    s->lg = buf, buf += ng;
+    s->ug = buf, buf += ng;
+    s->lbu = buf, buf += nu;
+    s->ubu = buf, buf += nu;
+    s->d0 = buf, buf += nx;
+    s->step = buf;
+    s->idx = ibuf;
 
     void *mem = ocp_alloc(s, d_ocp_qp_dim_memsize(n));
-    if (s->cs_w == NULL || mem == NULL) goto fail;
+    if (mem == NULL) goto fail;
     d_ocp_qp_dim_create(n, &s->dim, mem);
     for (int k = 0; k <= n; k++) {
-        d_ocp_qp_dim_set_nx(k, OCP_NX, &s->dim);
-        d_ocp_qp_dim_set_nu(k, k < n ? OCP_NU : 0, &s->dim);
-        d_ocp_qp_dim_set_nbu(k, k < n ? OCP_NU : 0, &s->dim);
-        d_ocp_qp_dim_set_nbx(k, k == 0 ? OCP_NX : 0, &s->dim);
-        d_ocp_qp_dim_set_ng(k, k < n ? OCP_NG : 0, &s->dim);
+        d_ocp_qp_dim_set_nx(k, nx, &s->dim);
+        d_ocp_qp_dim_set_nu(k, k < n ? nu : 0, &s->dim);
+        d_ocp_qp_dim_set_nbu(k, k < n ? nu : 0, &s->dim);
+        d_ocp_qp_dim_set_nbx(k, k == 0 ? nx : 0, &s->dim);
+        d_ocp_qp_dim_set_ng(k, k < n ? ng : 0, &s->dim);
         d_ocp_qp_dim_set_ns(k, 0, &s->dim);
     }
-    d_ocp_qp_dim_set_nbxe(0, OCP_NX, &s->dim);
+    d_ocp_qp_dim_set_nbxe(0, nx, &s->dim);
 
     if ((mem = ocp_alloc(s, d_ocp_qp_memsize(&s->dim))) == NULL) goto fail;
     d_ocp_qp_create(&s->dim, &s->qp, mem);
@@ -134,11 +164,10 @@ void *ocp_new(int n, int n2, double inf, const int *iter_max) {
     if ((mem = ocp_alloc(s, d_ocp_qp_res_ws_memsize(&s->dim))) == NULL) goto fail;
     d_ocp_qp_res_ws_create(&s->dim, &s->res_ws, mem);
 
-    int idx[OCP_NX];
-    for (int i = 0; i < OCP_NX; i++) idx[i] = i;
-    d_ocp_qp_set_idxbx(0, idx, &s->qp);
-    d_ocp_qp_set_idxbxe(0, idx, &s->qp);
-    for (int k = 0; k < n; k++) d_ocp_qp_set_idxbu(k, idx, &s->qp);
+    for (int i = 0; i < (nx > nu ? nx : nu); i++) s->idx[i] = i;
+    d_ocp_qp_set_idxbx(0, s->idx, &s->qp);
+    d_ocp_qp_set_idxbxe(0, s->idx, &s->qp);
+    for (int k = 0; k < n; k++) d_ocp_qp_set_idxbu(k, s->idx, &s->qp);
 
     struct d_ocp_qp_dim *solved = &s->dim;
     if (s->n2 < n) {
@@ -172,26 +201,18 @@ static double absmax(const double *v, int n, double m) {
     return m;
 }
 
-/* The QP of the SQP iterate w (nw) for x0 (13), p = [x_ref (N+1, 13), u_ref (N, 4)] row-major,
- * u_lo, u_hi (N, 4) and the rate bound (N): linearised stage by stage, condensed where set. */
-void ocp_linearise(void *handle, const double *w, const double *x0, const double *p, const double *u_lo,
-                   const double *u_hi, const double *rate) {
+/* The QP of the SQP iterate w (nw = n nz + nx) for x0 (nx), the stage parameters p (n x np,
+ * row-major) and the terminal ones pt (npt): linearised stage by stage, condensed where set. */
+void ocp_linearise(void *handle, const double *w, const double *x0, const double *p, const double *pt) {
     Ocp *s = (Ocp *)handle;
-    const int n = s->n;
+    const int n = s->n, nx = s->nx, nu = s->nu, ng = s->ng, nz = s->nz, nc = s->nc;
     const double inf = s->inf;
-    double A[OCP_NX * OCP_NX], B[OCP_NX * OCP_NU], b[OCP_NX], Q[OCP_NX * OCP_NX], S[OCP_NU * OCP_NX];
-    double R[OCP_NU * OCP_NU], q[OCP_NX], r[OCP_NU], C[OCP_NG * OCP_NX], D[OCP_NG * OCP_NU];
-    double lg[OCP_NG], ug[OCP_NG], lbu[OCP_NU], ubu[OCP_NU], d0[OCP_NX];
     double gnorm = 0.0;
     for (int k = 0; k < n; k++) {
-        const double *z = w + k * OCP_NZ;
+        const double *z = w + k * nz;
         s->cs_arg[0] = z;
-        s->cs_arg[1] = z + OCP_NZ;  /* x_{k+1} */
-        s->cs_arg[2] = p + k * OCP_NX;
-        s->cs_arg[3] = p + (n + 1) * OCP_NX + k * OCP_NP;
-        s->cs_arg[4] = u_lo + k * OCP_NP;
-        s->cs_arg[5] = u_hi + k * OCP_NP;
-        s->cs_arg[6] = rate + k;
+        s->cs_arg[1] = z + nz; /* x_{k+1} */
+        s->cs_arg[2] = p + k * s->np;
         s->cs_res[0] = s->H;
         s->cs_res[1] = s->g;
         s->cs_res[2] = s->J;
@@ -199,56 +220,58 @@ void ocp_linearise(void *handle, const double *w, const double *x0, const double
         s->cs_res[4] = s->uba;
         s->cs_res[5] = s->lbz;
         s->cs_res[6] = s->ubz;
-        nmpc_ocp_stage(s->cs_arg, s->cs_res, s->cs_iw, s->cs_w, 0);
-        for (int j = 0; j < OCP_NX; j++) {
-            for (int i = 0; i < OCP_NX; i++) {
-                A[i + OCP_NX * j] = s->J[i + OCP_NC * j];
-                Q[i + OCP_NX * j] = s->H[i + OCP_NZ * j];
+        ocp_stage(s->cs_arg, s->cs_res, s->cs_iw, s->cs_w, 0);
+        for (int j = 0; j < nx; j++) {
+            for (int i = 0; i < nx; i++) {
+                s->A[i + nx * j] = s->J[i + nc * j];
+                s->Q[i + nx * j] = s->H[i + nz * j];
             }
-            for (int a = 0; a < OCP_NU; a++) S[a + OCP_NU * j] = s->H[(OCP_NX + a) + OCP_NZ * j];
-            for (int i = 0; i < OCP_NG; i++) C[i + OCP_NG * j] = s->J[(OCP_NX + i) + OCP_NC * j];
-            q[j] = s->g[j];
-            b[j] = -s->lba[j];  /* lba = uba = -(F(x_k, u_k) - x_{k+1}) on the dynamics rows */
+            for (int a = 0; a < nu; a++) s->S[a + nu * j] = s->H[(nx + a) + nz * j];
+            for (int i = 0; i < ng; i++) s->C[i + ng * j] = s->J[(nx + i) + nc * j];
+            s->q[j] = s->g[j];
+            s->b[j] = -s->lba[j]; /* lba = uba = -(F(x_k, u_k) - x_{k+1}) on the dynamics rows */
         }
-        for (int a = 0; a < OCP_NU; a++) {
-            for (int i = 0; i < OCP_NX; i++) B[i + OCP_NX * a] = s->J[i + OCP_NC * (OCP_NX + a)];
-            for (int c = 0; c < OCP_NU; c++) R[c + OCP_NU * a] = s->H[(OCP_NX + c) + OCP_NZ * (OCP_NX + a)];
-            for (int i = 0; i < OCP_NG; i++) D[i + OCP_NG * a] = s->J[(OCP_NX + i) + OCP_NC * (OCP_NX + a)];
-            r[a] = s->g[OCP_NX + a];
-            lbu[a] = clip(s->lbz[OCP_NX + a], inf);
-            ubu[a] = clip(s->ubz[OCP_NX + a], inf);
+        for (int a = 0; a < nu; a++) {
+            for (int i = 0; i < nx; i++) s->B[i + nx * a] = s->J[i + nc * (nx + a)];
+            for (int c = 0; c < nu; c++) s->R[c + nu * a] = s->H[(nx + c) + nz * (nx + a)];
+            for (int i = 0; i < ng; i++) s->D[i + ng * a] = s->J[(nx + i) + nc * (nx + a)];
+            s->r[a] = s->g[nx + a];
+            s->lbu[a] = clip(s->lbz[nx + a], inf);
+            s->ubu[a] = clip(s->ubz[nx + a], inf);
         }
-        for (int i = 0; i < OCP_NG; i++) {
-            lg[i] = clip(s->lba[OCP_NX + i], inf);
-            ug[i] = clip(s->uba[OCP_NX + i], inf);
+        for (int i = 0; i < ng; i++) {
+            s->lg[i] = clip(s->lba[nx + i], inf);
+            s->ug[i] = clip(s->uba[nx + i], inf);
         }
-        gnorm = absmax(s->g, OCP_NZ, gnorm);
-        d_ocp_qp_set_A(k, A, &s->qp);
-        d_ocp_qp_set_B(k, B, &s->qp);
-        d_ocp_qp_set_b(k, b, &s->qp);
-        d_ocp_qp_set_Q(k, Q, &s->qp);
-        d_ocp_qp_set_S(k, S, &s->qp);
-        d_ocp_qp_set_R(k, R, &s->qp);
-        d_ocp_qp_set_q(k, q, &s->qp);
-        d_ocp_qp_set_r(k, r, &s->qp);
-        d_ocp_qp_set_C(k, C, &s->qp);
-        d_ocp_qp_set_D(k, D, &s->qp);
-        d_ocp_qp_set_lg(k, lg, &s->qp);
-        d_ocp_qp_set_ug(k, ug, &s->qp);
-        d_ocp_qp_set_lbu(k, lbu, &s->qp);
-        d_ocp_qp_set_ubu(k, ubu, &s->qp);
+        gnorm = absmax(s->g, nz, gnorm);
+        d_ocp_qp_set_A(k, s->A, &s->qp);
+        d_ocp_qp_set_B(k, s->B, &s->qp);
+        d_ocp_qp_set_b(k, s->b, &s->qp);
+        d_ocp_qp_set_Q(k, s->Q, &s->qp);
+        d_ocp_qp_set_S(k, s->S, &s->qp);
+        d_ocp_qp_set_R(k, s->R, &s->qp);
+        d_ocp_qp_set_q(k, s->q, &s->qp);
+        d_ocp_qp_set_r(k, s->r, &s->qp);
+        if (ng > 0) {
+            d_ocp_qp_set_C(k, s->C, &s->qp);
+            d_ocp_qp_set_D(k, s->D, &s->qp);
+            d_ocp_qp_set_lg(k, s->lg, &s->qp);
+            d_ocp_qp_set_ug(k, s->ug, &s->qp);
+        }
+        d_ocp_qp_set_lbu(k, s->lbu, &s->qp);
+        d_ocp_qp_set_ubu(k, s->ubu, &s->qp);
     }
-    for (int i = 0; i < OCP_NX; i++) d0[i] = x0[i] - w[i];
-    d_ocp_qp_set_lbx(0, d0, &s->qp);
-    d_ocp_qp_set_ubx(0, d0, &s->qp);
-    s->cs_arg[0] = w + n * OCP_NZ;
-    s->cs_arg[1] = p + n * OCP_NX;
+    for (int i = 0; i < nx; i++) s->d0[i] = x0[i] - w[i];
+    d_ocp_qp_set_lbx(0, s->d0, &s->qp);
+    d_ocp_qp_set_ubx(0, s->d0, &s->qp);
+    s->cs_arg[0] = w + n * nz;
+    s->cs_arg[1] = pt;
     s->cs_res[0] = s->HN;
     s->cs_res[1] = s->gN;
-    nmpc_ocp_terminal(s->cs_arg, s->cs_res, s->cs_iw, s->cs_w, 0);
+    ocp_terminal(s->cs_arg, s->cs_res, s->cs_iw, s->cs_w, 0);
     d_ocp_qp_set_Q(n, s->HN, &s->qp);
     d_ocp_qp_set_q(n, s->gN, &s->qp);
-    s->gnorm = absmax(s->gN, OCP_NX, gnorm);
+    s->gnorm = absmax(s->gN, nx, gnorm);
     if (s->n2 < n) d_part_cond_qp_cond(&s->qp, &s->qp2, &s->cond_arg, &s->cond_ws);
 }
 
@@ -257,7 +280,7 @@ void ocp_linearise(void *handle, const double *w, const double *x0, const double
  * comment) and stats = [IPM iterations, HPIPM status]; -> HPIPM's status (0: solved). */
 int ocp_solve(void *handle, int mode, const double *w, double *w_next, double *kkt, double *stats) {
     Ocp *s = (Ocp *)handle;
-    const int n = s->n;
+    const int n = s->n, nx = s->nx, nu = s->nu, nz = s->nz;
     OcpMode *m = &s->modes[mode < 0 ? 0 : (mode >= OCP_MODES ? OCP_MODES - 1 : mode)];
     int status = 0, iter = 0;
     if (s->n2 < n) {
@@ -268,13 +291,13 @@ int ocp_solve(void *handle, int mode, const double *w, double *w_next, double *k
     }
     d_ocp_qp_ipm_get_status(&m->ws, &status);
     d_ocp_qp_ipm_get_iter(&m->ws, &iter);
-    double du[OCP_NU], dx[OCP_NX];
+    double *step = s->step; /* nx + nu doubles */
     for (int k = 0; k <= n; k++) {
-        d_ocp_qp_sol_get_x(k, &s->sol, dx);
-        for (int i = 0; i < OCP_NX; i++) w_next[k * OCP_NZ + i] = w[k * OCP_NZ + i] + dx[i];
+        d_ocp_qp_sol_get_x(k, &s->sol, step);
+        for (int i = 0; i < nx; i++) w_next[k * nz + i] = w[k * nz + i] + step[i];
         if (k == n) break;
-        d_ocp_qp_sol_get_u(k, &s->sol, du);
-        for (int a = 0; a < OCP_NU; a++) w_next[k * OCP_NZ + OCP_NX + a] = w[k * OCP_NZ + OCP_NX + a] + du[a];
+        d_ocp_qp_sol_get_u(k, &s->sol, step);
+        for (int a = 0; a < nu; a++) w_next[k * nz + nx + a] = w[k * nz + nx + a] + step[a];
     }
     double stat, eq, ineq, comp;
     d_ocp_qp_res_compute(&s->qp, &s->sol, &s->res, &s->res_ws);

@@ -53,63 +53,92 @@ def hpipm_dir() -> Path:
     return blasfeo.plugin_dir() if blasfeo.activate() else Path(ca.__file__).parent
 
 
-def build(stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL | None:
-    """The compiled library of ``stage`` and ``terminal`` (dense, named ``nmpc_ocp_stage`` and
-    ``nmpc_ocp_terminal``) with ``hpipm_ocp.c`` -> the loaded library, or None (why: logged)."""
+def build(name: str, stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL | None:
+    """The compiled library ``name`` of ``stage`` and ``terminal`` (dense outputs, named
+    ``ocp_stage`` and ``ocp_terminal``, the signatures of ``hpipm_ocp.c``) with ``hpipm_ocp.c``
+    -> the loaded library, or None (why: logged)."""
     include = Path(ca.__file__).parent / "include"
     lib_dir = hpipm_dir()
     missing = [str(f) for f in (include / "hpipm_d_ocp_qp_ipm.h", lib_dir / "libhpipm.so") if not f.exists()]
     if missing:
-        logger.warning("HPIPM's OCP interface needs %s; the NMPC uses casadi's conic layer", ", ".join(missing))
-        record("nmpc_ocp", f"python: missing {', '.join(missing)}")
+        logger.warning("HPIPM's OCP interface needs %s; %s uses casadi's conic layer", ", ".join(missing), name)
+        record(name, f"python: missing {', '.join(missing)}")
         return None
-    gen = ca.CodeGenerator("nmpc_ocp.c", {"with_header": False})
+    gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     gen.add(stage)
     gen.add(terminal)
     path = build_library(
-        "nmpc_ocp",
+        name,
         gen.dump() + SOURCE.read_text(),
         extra_flags=(f"-I{include}",),
-        link_flags=(f"-L{lib_dir}", "-l:libhpipm.so", f"-Wl,-rpath,{lib_dir}"),
+        link_flags=(f"-L{lib_dir}", "-l:libhpipm.so", f"-Wl,-rpath,{lib_dir}", "-Wl,-Bsymbolic"),
     )
     lib = load_library(path, *_SYMBOLS)
     if lib is None:
         return None
-    lib.ocp_new.restype = ctypes.c_void_p
-    lib.ocp_new.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.POINTER(ctypes.c_int)]
+    c_int, c_double, ptr = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
+    lib.ocp_new.restype = ptr
+    lib.ocp_new.argtypes = [c_int] * 7 + [c_double, ctypes.POINTER(c_int)]
     lib.ocp_free.restype = None
-    lib.ocp_free.argtypes = [ctypes.c_void_p]
+    lib.ocp_free.argtypes = [ptr]
     lib.ocp_linearise.restype = None
-    lib.ocp_linearise.argtypes = [ctypes.c_void_p] * 7
-    lib.ocp_solve.restype = ctypes.c_int
-    lib.ocp_solve.argtypes = [ctypes.c_void_p, ctypes.c_int] + [ctypes.c_void_p] * 4
+    lib.ocp_linearise.argtypes = [ptr] * 5
+    lib.ocp_solve.restype = c_int
+    lib.ocp_solve.argtypes = [ptr, c_int] + [ptr] * 4
     return lib
 
 
 class OcpQp:
     """One horizon's QP in HPIPM's OCP interface, bound to preallocated arrays.
 
-    Write the SQP iterate and the problem into ``w``, ``x0``, ``p``, ``u_lo``, ``u_hi``, ``rate``
-    (shapes as :func:`controllers.nmpc.rti.build_qp_function`'s inputs), call :meth:`linearise`
-    once, then :meth:`solve` (again in another mode to re-solve the same QP); read ``w_next``,
-    ``kkt`` (3) and ``stats`` = [IPM iterations, HPIPM status].
+    Write the SQP iterate and the problem into ``w`` (N nz + nx, the stage blocks [x_k, u_k] then
+    x_N), ``x0`` (nx), ``p`` (N, np: each stage's parameters) and ``p_terminal`` (npt), call
+    :meth:`linearise` once, then :meth:`solve` (again in another mode to re-solve the same QP);
+    read ``w_next``, ``kkt`` (3) and ``stats`` = [IPM iterations, HPIPM status].
     """
 
     def __init__(
-        self, lib: ctypes.CDLL, steps: int, nw: int, condensing: int, inf: float, iter_max: tuple[int, int, int]
+        self,
+        lib: ctypes.CDLL,
+        steps: int,
+        dims: tuple[int, int, int, int, int],
+        condensing: int,
+        inf: float,
+        iter_max: tuple[int, int, int],
     ):
-        caps = (ctypes.c_int * 3)(*iter_max)
-        handle = lib.ocp_new(steps, condensing, inf, caps)
+        nx, nu, ng, n_p, n_pt = dims
+        handle = lib.ocp_new(steps, condensing, nx, nu, ng, n_p, n_pt, inf, (ctypes.c_int * 3)(*iter_max))
         if not handle:
             raise MemoryError(f"HPIPM's OCP QP for N = {steps}, condensed to {condensing}, could not be set up")
         self._lib, self._handle = lib, handle
         self._finalizer = weakref.finalize(self, lib.ocp_free, handle)
-        self.w, self.w_next = np.zeros(nw), np.zeros(nw)
-        self.x0, self.p = np.zeros(13), np.zeros(13 * (steps + 1) + 4 * steps)
-        self.u_lo, self.u_hi, self.rate = np.zeros(4 * steps), np.zeros(4 * steps), np.zeros(steps)
+        nw = steps * (nx + nu) + nx
+        self.w, self.w_next, self.x0 = np.zeros(nw), np.zeros(nw), np.zeros(nx)
+        self.p, self.p_terminal = np.zeros((steps, n_p)), np.zeros(max(n_pt, 1))
         self.kkt, self.stats = np.zeros(3), np.zeros(2)
-        self._in = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.u_lo, self.u_hi, self.rate))
+        self._in = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.p_terminal))
         self._out = tuple(a.ctypes.data for a in (self.w, self.w_next, self.kkt, self.stats))
+
+    @classmethod
+    def build(
+        cls,
+        name: str,
+        stage: ca.Function,
+        terminal: ca.Function,
+        steps: int,
+        condensing: int,
+        *,
+        iter_max: tuple[int, int, int],
+        inf: float = 1e4,
+    ) -> OcpQp | None:
+        """The QP of ``stage`` (z_k, x_{k+1}, p_k) and ``terminal`` (x_N, p_N) over ``steps``
+        stages, its library ``name`` -> None where the library cannot be built or loaded."""
+        lib = build(name, stage, terminal)
+        if lib is None:
+            return None
+        nz, nx = stage.nnz_in(0), stage.nnz_in(1)
+        dims = (nx, nz - nx, stage.nnz_out(3) - nx, stage.nnz_in(2), terminal.nnz_in(1))
+        return cls(lib, steps, dims, condensing, inf, iter_max)
 
     def linearise(self) -> None:
         """The QP at ``w`` for the problem in the input arrays (condensed where set)."""

@@ -53,6 +53,9 @@ logger = logging.getLogger(__name__)
 blasfeo.activate()  # before the hpipm plugin first loads: HPIPM on the AVX2 BLASFEO where installed
 
 NZ = NX + NU + 1  # stage block [x_k, u_k, s_{k+1}]
+STAGE_PARAMETERS = (
+    NX + 3 * NU + 1
+)  # per stage on the OCP interface: [x_r,k (13), u_r,k, u_lo,k, u_hi,k (4 each), rate bound]
 QP_OPTIONS = {
     "hpipm": {"hpipm": {"mode": "speed", "iter_max": 50}, "inf": 1e4},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
@@ -86,14 +89,15 @@ def stage_functions(params: QuadrotorParams, config: NMPCConfig, *, dense: bool 
     z = [x_k, u_k, s_{k+1}] (18) and xn = x_{k+1}: H (18 x 18) and g of the stage cost in Δz, J
     (19 x 31) the rows [dynamics defect (13), rate rows (6)] in [Δz, Δxn], their bounds, the
     boxes of Δz; terminal(xN, xrN) -> (H_N, g_N). ``dense``: H, J and H_N as dense column-major
-    matrices (HPIPM's OCP interface, :mod:`controllers.nmpc.hpipm_ocp`), else their nonzeros.
+    matrices and the stage's parameters as one vector [xr, ur, ulo, uhi, rb]
+    (:data:`STAGE_PARAMETERS`; HPIPM's OCP interface, :mod:`controllers.nmpc.hpipm_ocp`), else
+    their nonzeros and separate inputs.
     """
     F = rk4_step(params, config.dt)
     sq = np.sqrt(config.stage_cost_scale * np.asarray(config.state_weights, float))
     sq_n = np.sqrt(np.asarray(config.terminal_weights, float))
     sq_u = np.sqrt(config.stage_cost_scale * np.asarray(config.input_weights, float))
     out = (lambda m: ca.densify(m)) if dense else (lambda m: ca.vertcat(*m.nonzeros()))  # noqa: E731
-    prefix = "nmpc_ocp" if dense else "nmpc"
 
     z, xn = ca.SX.sym("z", NZ), ca.SX.sym("xn", NX)
     xr, ur = ca.SX.sym("xr", NX), ca.SX.sym("ur", NU)
@@ -111,14 +115,18 @@ def stage_functions(params: QuadrotorParams, config: NMPCConfig, *, dense: bool 
     uba = ca.vertcat(-con[:NX], rb - con[NX : NX + 3], inf)
     lbz = ca.vertcat(-ca.inf * ca.DM.ones(NX), ulo - u, -s)
     ubz = ca.vertcat(ca.inf * ca.DM.ones(NX), uhi - u, ca.inf)
-    stage = ca.Function(
-        f"{prefix}_stage", [z, xn, xr, ur, ulo, uhi, rb], [out(hess), grad, out(jac), lba, uba, lbz, ubz]
-    )
+    outputs = [out(hess), grad, out(jac), lba, uba, lbz, ubz]
+    if dense:  # HPIPM's OCP interface: one parameter vector per stage, STAGE_PARAMETERS
+        stage = ca.Function("ocp_stage", [z, xn, ca.vertcat(xr, ur, ulo, uhi, rb)], outputs)
+    else:
+        stage = ca.Function("nmpc_stage", [z, xn, xr, ur, ulo, uhi, rb], outputs)
     xt, xrt = ca.SX.sym("xN", NX), ca.SX.sym("xrN", NX)
     rt = sq_n * state_error(xt, xrt)
     jt = ca.jacobian(rt, xt)
     hess_t = 2 * ca.mtimes(jt.T, jt)
-    terminal = ca.Function(f"{prefix}_terminal", [xt, xrt], [out(hess_t), 2 * ca.mtimes(jt.T, rt)])
+    terminal = ca.Function(
+        "ocp_terminal" if dense else "nmpc_terminal", [xt, xrt], [out(hess_t), 2 * ca.mtimes(jt.T, rt)]
+    )
     return stage, terminal, hess.sparsity(), jac.sparsity(), hess_t.sparsity()
 
 
@@ -293,14 +301,11 @@ class QuadrotorNMPC(NMPCSolverBase):
                 f"NMPCConfig.qp_solver {config.qp_solver!r} is not a casadi conic "
                 f"plugin of this install; use 'hpipm' (or osqp, qrqp, proxqp)"
             )
-        n = config.steps
         hpipm = config.qp_solver == "hpipm"
-        self._ocp = _ocp_qp(params, config, self.layout.nw) if hpipm and config.qp_interface == "ocp" else None
+        self._ocp = _ocp_qp(params, config) if hpipm and config.qp_interface == "ocp" else None
         if self._ocp is not None:  # HPIPM's OCP interface: the QP built and solved in C
             qp = self._ocp
-            self._w_in, self._x0_in, self._p_in = qp.w, qp.x0, qp.p
-            self._ulo_in, self._uhi_in, self._rate_in = qp.u_lo, qp.u_hi, qp.rate
-            self._w_next, self._kkt = qp.w_next, qp.kkt
+            self._w_in, self._x0_in, self._w_next, self._kkt = qp.w, qp.x0, qp.w_next, qp.kkt
             self._eval = self._ocp_step
             self._retry_parts = None
             self._balance = True  # a near miss re-solved in balance mode (the same QP: no linearisation)
@@ -327,7 +332,6 @@ class QuadrotorNMPC(NMPCSolverBase):
             h_nnz, a_nnz = h_sp.nnz(), a_sp.nnz()
         self._robust_available = hpipm
         self._resolvers: dict[str, tuple] = {}  # HPIPM mode -> bound step function, built on first use
-        assert self._p_in.size == NX * (n + 1) + NU * n
         logger.debug(
             "RTI NMPC: %d variables, %d constraints, QP %s (%s), H %s nnz, A %s nnz",
             self.layout.nw,
@@ -350,11 +354,16 @@ class QuadrotorNMPC(NMPCSolverBase):
     ) -> tuple[np.ndarray, int, bool, str]:
         self._w_in[:] = guess
         self._x0_in[:] = x0
-        self._p_in[: x_ref.size] = x_ref.ravel()
-        self._p_in[x_ref.size :] = u_ref.ravel()
-        self._ulo_in.reshape(-1, NU)[:] = u_lo  # (N, 4) or (4,) broadcast over the stages
-        self._uhi_in.reshape(-1, NU)[:] = u_hi
-        self._rate_in[:] = rate
+        if self._ocp is not None:  # one row of parameters per stage (STAGE_PARAMETERS)
+            p = self._ocp.p
+            p[:, :NX] = x_ref[:-1]
+            p[:, NX : NX + NU] = u_ref
+            p[:, NX + NU : NX + 2 * NU] = u_lo  # (N, 4) or (4,) broadcast over the stages
+            p[:, NX + 2 * NU : NX + 3 * NU] = u_hi
+            p[:, -1] = rate
+            self._ocp.p_terminal[:] = x_ref[-1]
+        else:
+            self._fill_conic(x_ref, u_ref, u_lo, u_hi, rate)
         return run_sqp(
             self._eval,
             self._w_in,
@@ -365,6 +374,13 @@ class QuadrotorNMPC(NMPCSolverBase):
             retry=self._retry if self._balance else None,
             robust=self._robust if self._robust_available else None,
         )
+
+    def _fill_conic(self, x_ref, u_ref, u_lo, u_hi, rate) -> None:
+        self._p_in[: x_ref.size] = x_ref.ravel()
+        self._p_in[x_ref.size :] = u_ref.ravel()
+        self._ulo_in.reshape(-1, NU)[:] = u_lo  # (N, 4) or (4,) broadcast over the stages
+        self._uhi_in.reshape(-1, NU)[:] = u_hi
+        self._rate_in[:] = rate
 
     @property
     def qp_interface(self) -> str:
@@ -410,7 +426,7 @@ class QuadrotorNMPC(NMPCSolverBase):
         self._retries.time += time.perf_counter() - start
 
 
-def _ocp_qp(params: QuadrotorParams, config: NMPCConfig, nw: int):
+def _ocp_qp(params: QuadrotorParams, config: NMPCConfig):
     """The :class:`controllers.nmpc.hpipm_ocp.OcpQp` of this problem, or None where it cannot be
     built (``TESTBED_NATIVE_QP=0``, ``compile=False``, no compiler or headers: the conic path runs)."""
     from controllers.nmpc import hpipm_ocp
@@ -418,8 +434,5 @@ def _ocp_qp(params: QuadrotorParams, config: NMPCConfig, nw: int):
     if not config.compile or not hpipm_ocp.enabled():
         return None
     stage, terminal, *_ = stage_functions(params, config, dense=True)
-    lib = hpipm_ocp.build(stage, terminal)
-    if lib is None:
-        return None
     caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)
-    return hpipm_ocp.OcpQp(lib, config.steps, nw, config.qp_condensing, QP_OPTIONS["hpipm"]["inf"], caps)
+    return hpipm_ocp.OcpQp.build("nmpc_ocp", stage, terminal, config.steps, config.qp_condensing, iter_max=caps)

@@ -31,10 +31,18 @@ from abc import abstractmethod
 import casadi as ca
 import numpy as np
 
+from controllers.nmpc import hpipm_ocp
 from controllers.nmpc.base import NMPCSolution, WarmStartSolver
 from controllers.nmpc.codegen import compiled
 from controllers.nmpc.ipopt import WarmStartedIpopt
-from controllers.nmpc.rti import QP_OPTIONS, bind_buffer, build_step_function, run_sqp, triplet_permutation
+from controllers.nmpc.rti import (
+    QP_OPTIONS,
+    ROBUST_ITER_MAX,
+    bind_buffer,
+    build_step_function,
+    run_sqp,
+    triplet_permutation,
+)
 from controllers.wing.problem import (
     NU,
     NX,
@@ -128,20 +136,49 @@ class WingNMPCSolverBase(WarmStartSolver):
 
 
 # --------------------------------------------------------------------------- fast solver
+def _stage_expressions(params: WingParams, config: WingNMPCConfig):
+    """One stage of the Gauss-Newton QP, symbolic, the one source of both QP interfaces ->
+    (z, xn, U, ub, g, J, con): the gradient of the quadratic stage cost in z = [x_k, u_k], the
+    Jacobian of the defect con = F(x_k, u_k, U) - x_{k+1} in [z, x_{k+1}]."""
+    F = rk4_step(params, config.dt, config.substeps)
+    q = np.asarray(config.state_weights, float)
+    z, xn, U, ub = ca.SX.sym("z", NZ), ca.SX.sym("xn", NX), ca.SX.sym("U"), ca.SX.sym("ub")
+    x, u = z[:NX], z[NX:]
+    grad = 2 * ca.vertcat(ca.DM(q) * x, config.input_weight * u)
+    con = F(x, u, U) - xn
+    return z, xn, U, ub, grad, ca.jacobian(con, ca.vertcat(z, xn)), con
+
+
+def ocp_stage_functions(params: WingParams, config: WingNMPCConfig) -> tuple[ca.Function, ca.Function]:
+    """The stage and terminal functions of HPIPM's OCP interface (:mod:`controllers.nmpc.hpipm_ocp`):
+    ``ocp_stage(z, xn, [U, ū]) -> (H, g, J, lba, uba, lbz, ubz)`` dense, the box |u_k| <= ū,
+    and ``ocp_terminal(x_N, [U]) -> (H_N, g_N)``."""
+    z, xn, U, ub, grad, jac, con = _stage_expressions(params, config)
+    u = z[NX:]
+    q = np.asarray(config.state_weights, float)
+    q_n = np.asarray(config.terminal_weights, float)
+    hess = ca.DM(np.diag(2 * np.r_[q, config.input_weight]))
+    free = ca.inf * ca.DM.ones(NX)
+    stage = ca.Function(
+        "ocp_stage",
+        [z, xn, ca.vertcat(U, ub)],
+        [hess, grad, ca.densify(jac), -con, -con, ca.vertcat(-free, -ub - u), ca.vertcat(free, ub - u)],
+    )
+    xt, pt = ca.SX.sym("xN", NX), ca.SX.sym("pN")
+    terminal = ca.Function("ocp_terminal", [xt, pt], [ca.DM(np.diag(2 * q_n)), 2 * ca.DM(q_n) * xt + 0 * pt])
+    return stage, terminal
+
+
 def build_qp_function(params: WingParams, config: WingNMPCConfig) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
     """qp_data(w, x0, U, bound) -> (H, g, A, lba, uba, lbx, ubx) of the QP in Δw.
 
     H and A as nonzero vectors of the returned sparsities; ``bound`` (N) the input bounds [rad].
     """
     n = config.steps
-    F = rk4_step(params, config.dt, config.substeps)
     q = np.asarray(config.state_weights, float)
     q_n = np.asarray(config.terminal_weights, float)
-    z, xn, U, ub = ca.SX.sym("z", NZ), ca.SX.sym("xn", NX), ca.SX.sym("U"), ca.SX.sym("ub")
-    x, u = z[:NX], z[NX:]
-    grad = 2 * ca.vertcat(ca.DM(q) * x, config.input_weight * u)
-    con = F(x, u, U) - xn
-    jac = ca.jacobian(con, ca.vertcat(z, xn))
+    z, xn, U, ub, grad, jac, con = _stage_expressions(params, config)
+    u = z[NX:]
     stage = ca.Function("wing_nmpc_stage", [z, xn, U, ub], [grad, ca.vertcat(*jac.nonzeros()), -con, -ub - u, ub - u])
     nw, ng = n * NZ + NX, n * NX
     # constant diagonal Hessian (explicit zeros kept, so the sparsity never depends on values)
@@ -196,6 +233,22 @@ class WingNMPC(WingNMPCSolverBase):
                 f"WingNMPCConfig.qp_solver {config.qp_solver!r} is not a casadi conic "
                 "plugin of this install; use 'hpipm' (or osqp, qrqp)"
             )
+        self._ocp = None
+        if config.qp_solver == "hpipm" and config.qp_interface == "ocp" and config.compile and hpipm_ocp.enabled():
+            stage, terminal = ocp_stage_functions(params, config)
+            caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)
+            self._ocp = hpipm_ocp.OcpQp.build(
+                "wing_nmpc_ocp", stage, terminal, config.steps, config.qp_condensing, iter_max=caps
+            )
+        if self._ocp is not None:  # HPIPM's OCP interface: the QP built and solved in C
+            self._w_in, self._x0_in, self._w_next, self._kkt = (
+                self._ocp.w,
+                self._ocp.x0,
+                self._ocp.w_next,
+                self._ocp.kkt,
+            )
+            self._eval = self._ocp_step
+            return
         qp_data, h_sp, a_sp = build_qp_function(params, config)
         opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
         qp = ca.conic("wing_nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
@@ -204,10 +257,23 @@ class WingNMPC(WingNMPCSolverBase):
         self._w_in, self._x0_in, self._U_in, self._bound_in = self._args
         self._w_next, self._kkt, self._qp_cost = results
 
+    @property
+    def qp_interface(self) -> str:
+        """The QP interface in use: "ocp" (HPIPM's own, compiled) or "conic" (casadi's)."""
+        return "ocp" if self._ocp is not None else "conic"
+
+    def _ocp_step(self) -> None:
+        self._ocp.linearise()
+        self._ocp.solve("speed")
+
     def _solve(
         self, guess: np.ndarray, x0: np.ndarray, U: float, bound: np.ndarray
     ) -> tuple[np.ndarray, int, bool, str]:
-        self._w_in[:], self._x0_in[:], self._U_in[:], self._bound_in[:] = guess, x0, U, bound
+        self._w_in[:], self._x0_in[:] = guess, x0
+        if self._ocp is not None:
+            self._ocp.p[:, 0], self._ocp.p[:, 1], self._ocp.p_terminal[:] = U, bound, U
+        else:
+            self._U_in[:], self._bound_in[:] = U, bound
         return run_sqp(
             self._eval, self._w_in, self._w_next, self._kkt, self.config.sqp_iterations, self.config.qp_solver
         )

@@ -49,6 +49,10 @@ class WingNMPCConfig:
     substeps: int = 2  # RK4 steps per shooting interval
     sqp_iterations: int = 1  # fast solver: 1 = real-time iteration
     qp_solver: str = "hpipm"  # casadi conic plugin of the fast solver
+    # hpipm only: "ocp" = HPIPM's own OCP-QP interface (controllers/nmpc/hpipm_ocp.py; "conic" where it
+    # cannot be built), "conic" = casadi's conic layer over HPIPM
+    qp_interface: str = "ocp"
+    qp_condensing: int = 5  # "ocp": stages of the QP after HPIPM's partial condensing (>= steps: none)
     compile: bool = True  # compile the linearisation (cached)
     ipopt_tol: float = 1e-8  # reference solver's tolerance
     ipopt_max_iter: int = 200  # reference solver's iteration cap
@@ -70,6 +74,11 @@ class WingNMPCConfig:
             raise TestbedError(f"WingNMPCConfig.input_bound must be in (0, π/2) rad, got {self.input_bound!r}")
         if self.substeps < 1 or self.sqp_iterations < 1:
             raise TestbedError("WingNMPCConfig: substeps and sqp_iterations must be >= 1")
+        if self.qp_interface not in ("ocp", "conic") or self.qp_condensing < 1:
+            raise TestbedError(
+                f"WingNMPCConfig: qp_interface must be 'ocp' or 'conic' and qp_condensing >= 1, "
+                f"got {self.qp_interface!r}, {self.qp_condensing!r}"
+            )
 
     @property
     def dt(self) -> float:
