@@ -147,3 +147,21 @@ class OcpQp:
     def solve(self, mode: str = "speed") -> int:
         """Solve the last linearised QP in HPIPM's ``mode`` -> HPIPM's status (0: solved)."""
         return self._lib.ocp_solve(self._handle, MODES[mode], *self._out)
+
+    def step(self) -> None:
+        """One SQP iteration: the QP at ``w`` linearised and solved in speed mode (``run_sqp``'s
+        ``evaluate``)."""
+        self.linearise()
+        self.solve("speed")
+
+
+class OcpQpUser:
+    """What an NMPC solving on an :class:`OcpQp` (its ``_ocp``, None where it fell back to
+    casadi's conic layer) shows of it."""
+
+    _ocp: OcpQp | None = None
+
+    @property
+    def qp_interface(self) -> str:
+        """The QP interface in use: "ocp" (HPIPM's own, compiled) or "conic" (casadi's)."""
+        return "ocp" if self._ocp is not None else "conic"

@@ -42,9 +42,10 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from controllers.nmpc import blasfeo
+from controllers.nmpc import blasfeo, hpipm_ocp
 from controllers.nmpc.base import NMPCSolverBase
 from controllers.nmpc.codegen import compiled
+from controllers.nmpc.hpipm_ocp import OcpQpUser
 from controllers.nmpc.problem import NG, NU, NX, RATE, NMPCConfig, rk4_step, state_error
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
@@ -291,7 +292,7 @@ def run_sqp(
     return w_in.copy(), it, True, ""
 
 
-class QuadrotorNMPC(NMPCSolverBase):
+class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
     """The fast NMPC (RTI + HPIPM). See :class:`controllers.nmpc.base.NMPCSolverBase` for the API."""
 
     def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
@@ -306,7 +307,7 @@ class QuadrotorNMPC(NMPCSolverBase):
         if self._ocp is not None:  # HPIPM's OCP interface: the QP built and solved in C
             qp = self._ocp
             self._w_in, self._x0_in, self._w_next, self._kkt = qp.w, qp.x0, qp.w_next, qp.kkt
-            self._eval = self._ocp_step
+            self._eval = qp.step
             self._retry_parts = None
             self._balance = True  # a near miss re-solved in balance mode (the same QP: no linearisation)
             h_nnz = a_nnz = "-"
@@ -382,16 +383,6 @@ class QuadrotorNMPC(NMPCSolverBase):
         self._uhi_in.reshape(-1, NU)[:] = u_hi
         self._rate_in[:] = rate
 
-    @property
-    def qp_interface(self) -> str:
-        """The QP interface in use: "ocp" (HPIPM's own, compiled) or "conic" (casadi's)."""
-        return "ocp" if self._ocp is not None else "conic"
-
-    def _ocp_step(self) -> None:
-        """One SQP iteration on HPIPM's OCP interface: the QP at ``_w_in``, solved in speed mode."""
-        self._ocp.linearise()
-        self._ocp.solve("speed")
-
     def _retry(self) -> None:
         """The current SQP iteration again with HPIPM in "balance" mode, into the same results."""
         self._resolve("balance", QP_OPTIONS["hpipm"]["hpipm"].get("iter_max", 50))
@@ -429,8 +420,6 @@ class QuadrotorNMPC(NMPCSolverBase):
 def _ocp_qp(params: QuadrotorParams, config: NMPCConfig):
     """The :class:`controllers.nmpc.hpipm_ocp.OcpQp` of this problem, or None where it cannot be
     built (``TESTBED_NATIVE_QP=0``, ``compile=False``, no compiler or headers: the conic path runs)."""
-    from controllers.nmpc import hpipm_ocp
-
     if not config.compile or not hpipm_ocp.enabled():
         return None
     stage, terminal, *_ = stage_functions(params, config, dense=True)

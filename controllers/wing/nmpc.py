@@ -223,7 +223,7 @@ def build_qp_function(params: WingParams, config: WingNMPCConfig) -> tuple[ca.Fu
     return qp_data, h_sp, a_sp
 
 
-class WingNMPC(WingNMPCSolverBase):
+class WingNMPC(hpipm_ocp.OcpQpUser, WingNMPCSolverBase):
     """The fast wing NMPC: RTI (Gauss-Newton SQP, ``sqp_iterations`` per solve) with HPIPM."""
 
     def __init__(self, params: WingParams, config: WingNMPCConfig = WingNMPCConfig()) -> None:
@@ -247,7 +247,7 @@ class WingNMPC(WingNMPCSolverBase):
                 self._ocp.w_next,
                 self._ocp.kkt,
             )
-            self._eval = self._ocp_step
+            self._eval = self._ocp.step
             return
         qp_data, h_sp, a_sp = build_qp_function(params, config)
         opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
@@ -256,15 +256,6 @@ class WingNMPC(WingNMPCSolverBase):
         self._args, results, self._buf, self._eval = bind_buffer(self._step)
         self._w_in, self._x0_in, self._U_in, self._bound_in = self._args
         self._w_next, self._kkt, self._qp_cost = results
-
-    @property
-    def qp_interface(self) -> str:
-        """The QP interface in use: "ocp" (HPIPM's own, compiled) or "conic" (casadi's)."""
-        return "ocp" if self._ocp is not None else "conic"
-
-    def _ocp_step(self) -> None:
-        self._ocp.linearise()
-        self._ocp.solve("speed")
 
     def _solve(
         self, guess: np.ndarray, x0: np.ndarray, U: float, bound: np.ndarray
