@@ -133,3 +133,24 @@ def test_every_cdll_goes_through_the_guarded_loader():
         if "ctypes.CDLL(" in line or "ctypes.cdll." in line
     ]
     assert offenders == [], f"load compiled libraries with testbed.core.cbuild.load_library: {offenders}"
+
+
+def test_a_broken_sensor_filter_library_warns_once(monkeypatch: pytest.MonkeyPatch, corrupt_so: Path):
+    """One event, one warning: the loader's names the fallback (scipy's sosfilt), and the filter's
+    first samples on it say nothing more."""
+    from testbed.core import sos_filter as sensor_filter
+    from testbed.harness.sensors import ButterworthFilter
+
+    monkeypatch.setattr(sensor_filter, "build_library", lambda *args, **kwargs: corrupt_so)
+    monkeypatch.setattr(sensor_filter, "_WARNED_SCIPY", False)
+    sensor_filter._library.cache_clear()
+    try:
+        with warnings.catch_warnings(record=True) as record:
+            warnings.simplefilter("always")
+            filt = ButterworthFilter(cutoff_hz=30.0, sample_rate_hz=250.0, order=2, dim=3)
+            for x in np.random.default_rng(1).normal(size=(5, 3)):
+                filt(x)
+    finally:
+        sensor_filter._library.cache_clear()
+    messages = _runtime_warnings(record)
+    assert len(messages) == 1 and "scipy.signal.sosfilt" in messages[0] and str(corrupt_so) in messages[0], messages

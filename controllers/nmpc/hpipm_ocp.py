@@ -73,7 +73,7 @@ def build(name: str, stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL |
         extra_flags=(f"-I{include}",),
         link_flags=(f"-L{lib_dir}", "-l:libhpipm.so", f"-Wl,-rpath,{lib_dir}", "-Wl,-Bsymbolic"),
     )
-    lib = load_library(path, *_SYMBOLS)
+    lib = load_library(path, *_SYMBOLS, instead="casadi's conic layer (the same QP solutions, slower)")
     if lib is None:
         return None
     c_int, c_double, ptr = ctypes.c_int, ctypes.c_double, ctypes.c_void_p

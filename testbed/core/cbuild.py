@@ -100,11 +100,14 @@ def build_library(
         return None
 
 
-def load_library(path: Path | None, *symbols: str) -> ctypes.CDLL | None:
+def load_library(
+    path: Path | None, *symbols: str, instead: str = "its Python path (slower, same results)"
+) -> ctypes.CDLL | None:
     """``ctypes.CDLL(path)`` with each of ``symbols`` present -> the library, or None where
     ``path`` is None (not built: :func:`build_library` said why), the file is missing or not a
     loadable library, or a symbol is missing: then one ``RuntimeWarning`` per file names the
-    problem and the fix, and the caller runs its Python path."""
+    problem, what runs ``instead`` and the fix, and the caller runs that path (and says nothing
+    more about it)."""
     if path is None:
         return None
     path = Path(path)
@@ -118,8 +121,8 @@ def load_library(path: Path | None, *symbols: str) -> ctypes.CDLL | None:
         if str(path) not in _WARNED:
             _WARNED.add(str(path))
             warnings.warn(
-                f"compiled library {path} did not load ({err}); running {name} on its Python path "
-                f"(slower, same results); delete the file to have it rebuilt",
+                f"compiled library {path} did not load ({err}); running {name} on {instead}; "
+                f"delete the file to have it rebuilt",
                 RuntimeWarning,
                 stacklevel=2,
             )

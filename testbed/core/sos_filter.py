@@ -32,11 +32,16 @@ def enabled() -> bool:
     return os.environ.get("TESTBED_NATIVE_SENSORS", "1") != "0"
 
 
+_WARNED_SCIPY = False  # the scipy fallback was announced (once per process)
+
+
 @cache
 def _library() -> ctypes.CDLL | None:
+    global _WARNED_SCIPY
     path = build_library("sensor_filter", SOURCE.read_text(), extra_flags=("-ffp-contract=off",))
-    lib = load_library(path, "sos_step")
+    lib = load_library(path, "sos_step", instead="scipy.signal.sosfilt (the same filter, ~10x slower per sample)")
     if lib is None:
+        _WARNED_SCIPY = _WARNED_SCIPY or path is not None  # the loader's warning named the fallback
         return None
     lib.sos_step.restype = None
     lib.sos_step.argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 4
@@ -74,9 +79,6 @@ class CompiledSections:
         coef, xp, yp = self._ptrs
         self._fn(self._n, self._dim, coef, self._state_ptr, xp, yp)
         return self._y.copy()
-
-
-_WARNED_SCIPY = False
 
 
 def _scipy_step(sos: np.ndarray, state: np.ndarray, x: np.ndarray) -> np.ndarray:
