@@ -6,6 +6,13 @@ structure, solve it with HPIPM's Riccati interior-point method, take the full st
 iteration is RTI; ``NMPCConfig.sqp_iterations > 1`` iterates (stopping when max|Δw| < 5e-8),
 which converges (linearly: Gauss-Newton) to the same KKT point as Ipopt on the same NLP.
 
+Two ways to hand the QP to HPIPM, from the one symbolic stage (:func:`stage_functions`):
+HPIPM's own OCP-QP interface with partial condensing, the linearisation and the hand-off in one
+compiled library (:mod:`controllers.nmpc.hpipm_ocp`; ``NMPCConfig.qp_interface="ocp"``, the
+default: acados' QP path, 1.6-2x faster per solve than the conic layer, docs/FINDINGS.md F17),
+and casadi's conic layer on the stacked QP (``"conic"``, the fallback where that library cannot
+be built, and the path of the other QP solvers). The notes below are the conic layer's.
+
 Why this route (measured on this project's shared 2-core CPU, N = 20, bench/bench_nmpc.py;
 numbers move by ~1.5x with the machine's load):
 
