@@ -92,7 +92,7 @@ def main() -> None:
     keep = sorted(
         s for s in base if s in mine and max(abs(a - b) for a, b in zip(base[s], mine[s], strict=True)) < 1e-12
     )
-    left_out = sorted(set(base) | set(mine) - set(keep))
+    left_out = sorted((set(base) | set(mine)) - set(keep))
     print(f"Table VIII sample: every {args.every}th ellipse, kept {keep}; left out (start moved): {left_out}")
     walls: dict[str, list[float]] = {name: [] for name in trees}
     runs, loads = 0, []

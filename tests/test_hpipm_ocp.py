@@ -130,3 +130,18 @@ def test_wing_ocp_interface_steps_equal_the_conic_layers(condensing: int):
                 bound_active += bool(np.abs(b.u_plan).max() > WingNMPCConfig().input_bound - 1e-6)
     assert len(diffs) >= 60 and max(diffs) < 1e-5, max(diffs)
     assert bound_active > 0
+
+
+def test_a_long_horizon_and_a_fine_condensing_are_set_up():
+    """N = 80 stages condensed to 40 (no fixed-size tables in the C): the plan still meets x0 and
+    equals the conic layer's to 1e-6 on a hover-like start."""
+    config = dict(steps=80, horizon=2.0)
+    ocp = QuadrotorNMPC(PARAMS, NMPCConfig(**config, qp_condensing=40))
+    conic = QuadrotorNMPC(PARAMS, NMPCConfig(**config, qp_interface="conic"))
+    assert ocp.qp_interface == "ocp"
+    x0 = HOVER + np.r_[0.3, -0.2, 0.1, np.zeros(10)]
+    x_ref = np.tile(HOVER, (81, 1))
+    u_ref = np.full((80, NU), PARAMS.hover_thrust)
+    a, b = ocp.solve(x0, x_ref, u_ref), conic.solve(x0, x_ref, u_ref)
+    assert a.success and b.success
+    np.testing.assert_allclose(a.x_plan, b.x_plan, atol=1e-6)

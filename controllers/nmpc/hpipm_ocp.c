@@ -43,7 +43,7 @@ typedef struct {
     struct d_ocp_qp_res res;
     struct d_ocp_qp_res_ws res_ws;
     OcpMode modes[OCP_MODES];
-    int block_size[64];
+    int *block_size; /* n2 + 1 stages per condensed block */
     void *mem[24];
     int n_mem;
     /* casadi work vectors */
@@ -96,7 +96,7 @@ static int ocp_make_modes(Ocp *s, struct d_ocp_qp_dim *dim, const int *iter_max)
  * +-inf; iteration caps per mode (speed, balance, robust). NULL on failure. */
 void *ocp_new(int n, int n2, int nx, int nu, int ng, int np, int npt, double inf, const int *iter_max) {
     casadi_int sz_arg, sz_res, sz_iw, sz_w, t_arg, t_res, t_iw, t_w;
-    if (n < 1 || n > 62 || nx < 1 || nu < 1 || ng < 0) return NULL;
+    if (n < 1 || nx < 1 || nu < 1 || ng < 0) return NULL;
     ocp_stage_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
     ocp_terminal_work(&t_arg, &t_res, &t_iw, &t_w);
     if (sz_arg > 16 || sz_res > 16 || t_arg > 16 || t_res > 16 || sz_iw > 256 || t_iw > 256) return NULL;
@@ -173,6 +173,7 @@ void *ocp_new(int n, int n2, int nx, int nu, int ng, int np, int npt, double inf
     if (s->n2 < n) {
         if ((mem = ocp_alloc(s, d_ocp_qp_dim_memsize(s->n2))) == NULL) goto fail;
         d_ocp_qp_dim_create(s->n2, &s->dim2, mem);
+        if ((s->block_size = (int *)ocp_alloc(s, (size_t)(s->n2 + 1) * sizeof(int))) == NULL) goto fail;
         d_part_cond_qp_compute_block_size(n, s->n2, s->block_size);
         d_part_cond_qp_compute_dim(&s->dim, s->block_size, &s->dim2);
         if ((mem = ocp_alloc(s, d_part_cond_qp_arg_memsize(s->n2))) == NULL) goto fail;

@@ -108,7 +108,7 @@ class OcpQp:
     ):
         nx, nu, ng, n_p, n_pt = dims
         handle = lib.ocp_new(steps, condensing, nx, nu, ng, n_p, n_pt, inf, (ctypes.c_int * 3)(*iter_max))
-        if not handle:
+        if not handle:  # out of memory, or casadi's work sizes beyond the C's fixed tables
             raise MemoryError(f"HPIPM's OCP QP for N = {steps}, condensed to {condensing}, could not be set up")
         self._lib, self._handle = lib, handle
         self._finalizer = weakref.finalize(self, lib.ocp_free, handle)
@@ -138,7 +138,12 @@ class OcpQp:
             return None
         nz, nx = stage.nnz_in(0), stage.nnz_in(1)
         dims = (nx, nz - nx, stage.nnz_out(3) - nx, stage.nnz_in(2), terminal.nnz_in(1))
-        return cls(lib, steps, dims, condensing, inf, iter_max)
+        try:
+            return cls(lib, steps, dims, condensing, inf, iter_max)
+        except MemoryError as err:
+            logger.warning("%s; the NMPC uses casadi's conic layer", err)
+            record(name, f"python: {err}")
+            return None
 
     def linearise(self) -> None:
         """The QP at ``w`` for the problem in the input arrays (condensed where set)."""
