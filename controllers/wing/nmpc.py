@@ -68,7 +68,10 @@ class WingNMPCSolverBase(WarmStartSolver):
 
     def __init__(self, params: WingParams, config: WingNMPCConfig = WingNMPCConfig()) -> None:
         super().__init__(params, config, Layout.build(config.steps))
-        self._rollout = compiled(rollout_function(params, config), enabled=config.compile)
+        # bound to preallocated arrays: a plain casadi call converts its numpy arguments (~90 us a solve)
+        rollout = compiled(rollout_function(params, config), enabled=config.compile)
+        (self._x0_roll, self._u_roll, self._U_roll), (x_roll,), self._roll_buf, self._roll = bind_buffer(rollout)
+        self._x_roll = x_roll.reshape(config.steps + 1, NX)  # casadi's 5 x (N+1), column-major
 
     def solve(self, x0: np.ndarray, *, U: float, input_bound: float | np.ndarray | None = None) -> NMPCSolution:
         """x0 (5) [h, α, ḣ, α̇, β]; U [m/s] the model's freestream; input_bound ū [rad]."""
@@ -87,7 +90,9 @@ class WingNMPCSolverBase(WarmStartSolver):
         u_guess = (
             np.zeros(self.steps) if shifted is None else np.clip(self.layout.unpack(shifted)[1][:, 0], -bound, bound)
         )
-        x_guess = np.asarray(self._rollout(x0, u_guess, U)).T
+        self._x0_roll[:], self._u_roll[:], self._U_roll[:] = x0, u_guess, U
+        self._roll()
+        x_guess = self._x_roll.copy()
         if not np.all(np.isfinite(x_guess)):
             x_guess = np.tile(x0, (self.steps + 1, 1))
         guess = self.layout.pack(x_guess, u_guess[:, None])
