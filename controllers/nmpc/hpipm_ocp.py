@@ -1,21 +1,24 @@
-"""The quadrotor NMPC's QP on HPIPM's own OCP-QP interface (stage-wise, partial condensing), in C.
+"""An NMPC's QP on HPIPM's own OCP-QP interface (stage-wise, partial condensing), in C: the
+quadrotor's (40) (:class:`controllers.nmpc.rti.QuadrotorNMPC`) and the wing's (26)
+(:class:`controllers.wing.nmpc.WingNMPC`).
 
 casadi's conic layer hands HPIPM the QP in stacked form and HPIPM gets every variable's bound
 (infinite ones as +-1e4), the whole QP is rebuilt through an MX Function per solve, and the KKT
-check runs in casadi's MX virtual machine. Here one compiled library holds casadi's generated
-code of the stage linearisation (:func:`controllers.nmpc.rti.stage_functions`, dense outputs:
-the same symbolic stage as the conic path) and ``hpipm_ocp.c``, which writes each stage's
-matrices into HPIPM's ``d_ocp_qp`` (x_k, u_k = [thrusts, slack], the rate rows as general
-constraints, x_0 as an equality box, no bounds on x_1..x_N), partially condenses it to
-``condensing`` stages (``d_part_cond_qp``), solves it (``d_ocp_qp_ipm``, the project's speed
-mode with its balance and robust re-solves), expands the solution and computes the KKT residuals
-of the full QP with HPIPM's residual routine. It is the QP of acados' SQP-RTI with
-PARTIAL_CONDENSING_HPIPM (bench/bench_acados.py), on the same HPIPM and BLASFEO the conic
-plugin uses (:mod:`controllers.nmpc.blasfeo`), built against casadi's shipped HPIPM headers.
+check runs in casadi's MX virtual machine. Here one compiled library per NMPC holds casadi's
+generated code of its stage linearisation (``ocp_stage``/``ocp_terminal``, dense outputs, from
+the same symbolic stage as its conic path) and ``hpipm_ocp.c``, which writes each stage's
+matrices into HPIPM's ``d_ocp_qp`` (x_k, u_k, the general rows, x_0 as an equality box, no
+bounds on x_1..x_N), partially condenses it to ``condensing`` stages (``d_part_cond_qp``),
+solves it (``d_ocp_qp_ipm``, the project's speed mode with its balance and robust re-solves),
+expands the solution and computes the KKT residuals of the full QP with HPIPM's residual
+routine. For the quadrotor it is the QP of acados' SQP-RTI with PARTIAL_CONDENSING_HPIPM
+(bench/bench_acados.py), on the same HPIPM and BLASFEO the conic plugin uses
+(:mod:`controllers.nmpc.blasfeo`), built against the HPIPM headers casadi's wheel ships.
 
-:func:`build` gives None (the caller keeps the conic path, slower, same QP solutions to the
-solver's tolerance) where there is no compiler, the headers or ``libhpipm.so`` are missing, or
-the library does not load (one warning).
+:meth:`OcpQp.build` gives None (the caller keeps the conic path: slower, the same QP solutions
+to the solver's tolerance) where ``TESTBED_NATIVE_QP=0``, there is no compiler, the headers or
+``libhpipm.so`` are missing, the library does not load or the QP cannot be set up (a warning
+says which).
 """
 
 from __future__ import annotations
