@@ -65,8 +65,12 @@ def test_ocp_interface_steps_equal_the_conic_layers(condensing: int):
 
 
 def test_switch_and_compile_off_give_the_conic_layer(monkeypatch: pytest.MonkeyPatch):
+    from controllers.wing import WingNMPC
+    from testbed.core.wing_params import wing_params
+
     monkeypatch.setenv("TESTBED_NATIVE_QP", "0")
     assert QuadrotorNMPC(PARAMS).qp_interface == "conic"
+    assert WingNMPC(wing_params()).qp_interface == "conic"
     assert compiled_paths()["native_nmpc_qp"].startswith("python: TESTBED_NATIVE_QP=0")
     monkeypatch.delenv("TESTBED_NATIVE_QP")
     assert QuadrotorNMPC(PARAMS, NMPCConfig(compile=False)).qp_interface == "conic"

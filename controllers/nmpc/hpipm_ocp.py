@@ -42,10 +42,10 @@ MODES = {"speed": 0, "balance": 1, "robust": 2}
 _SYMBOLS = ("ocp_new", "ocp_free", "ocp_linearise", "ocp_solve")
 
 
-def enabled() -> bool:
-    """False where ``TESTBED_NATIVE_QP=0`` asks for casadi's conic layer."""
+def enabled(name: str = "nmpc_ocp") -> bool:
+    """False where ``TESTBED_NATIVE_QP=0`` asks for casadi's conic layer (recorded for ``name``)."""
     if os.environ.get("TESTBED_NATIVE_QP", "1") == "0":
-        record("nmpc_ocp", "python: TESTBED_NATIVE_QP=0 (casadi's conic layer)")
+        record(name, "python: TESTBED_NATIVE_QP=0 (casadi's conic layer)")
         return False
     return True
 
@@ -135,7 +135,10 @@ class OcpQp:
         inf: float = 1e4,
     ) -> OcpQp | None:
         """The QP of ``stage`` (z_k, x_{k+1}, p_k) and ``terminal`` (x_N, p_N) over ``steps``
-        stages, its library ``name`` -> None where the library cannot be built or loaded."""
+        stages, its library ``name`` -> None where it is switched off or cannot be built,
+        loaded or set up."""
+        if not enabled(name):
+            return None
         lib = build(name, stage, terminal)
         if lib is None:
             return None

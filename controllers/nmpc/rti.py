@@ -427,7 +427,7 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
 def _ocp_qp(params: QuadrotorParams, config: NMPCConfig):
     """The :class:`controllers.nmpc.hpipm_ocp.OcpQp` of this problem, or None where it cannot be
     built (``TESTBED_NATIVE_QP=0``, ``compile=False``, no compiler or headers: the conic path runs)."""
-    if not config.compile or not hpipm_ocp.enabled():
+    if not config.compile:
         return None
     stage, terminal, *_ = stage_functions(params, config, dense=True)
     caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)

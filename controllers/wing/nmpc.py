@@ -239,7 +239,7 @@ class WingNMPC(hpipm_ocp.OcpQpUser, WingNMPCSolverBase):
                 "plugin of this install; use 'hpipm' (or osqp, qrqp)"
             )
         self._ocp = None
-        if config.qp_solver == "hpipm" and config.qp_interface == "ocp" and config.compile and hpipm_ocp.enabled():
+        if config.qp_solver == "hpipm" and config.qp_interface == "ocp" and config.compile:
             stage, terminal = ocp_stage_functions(params, config)
             caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)
             self._ocp = hpipm_ocp.OcpQp.build(
