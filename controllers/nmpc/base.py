@@ -16,6 +16,7 @@ stage-0 bounds), and ``detail`` says what went wrong.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -221,13 +222,13 @@ class NMPCSolverBase(WarmStartSolver):
         x0, x_ref, u_ref, rate, u_lo, u_hi = self._check(x0, x_ref, u_ref, rate_bound, u_bounds)
         stages = 1.0 if elapsed is None else float(elapsed) / self.config.dt
         shifted = None if self._w is None else self._shifted(stages)
-        if not np.isfinite(x0).all():
+        if not finite(x0):
             return self._fallback("invalid_state", shifted, x0, u_lo, u_hi, start, "x0 is not finite")
         guess = shifted
         if guess is None:
             guess = self.layout.pack(np.tile(x0, (self.steps + 1, 1)), np.clip(u_ref, u_lo, u_hi), np.zeros(self.steps))
         w, iterations, ok, detail = self._attempt(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
-        if not ok or not np.isfinite(w).all():
+        if not ok or not finite(w):
             return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start, detail or "non-finite solution")
         self._w = w
         self._count_success()
@@ -331,10 +332,9 @@ class NMPCSolverBase(WarmStartSolver):
         else:
             if len(u_bounds) != 2:
                 raise TestbedError("u_bounds must be a pair (u_lo, u_hi), each (N, 4) or (4,) [N]")
-            u_lo, u_hi = (
-                _array(name, b, (NU,) if np.shape(b) == (NU,) else (n, NU))
-                for name, b in zip(("u_lo", "u_hi"), u_bounds)
-            )
+            lo, hi = u_bounds
+            u_lo = _array("u_lo", lo, (NU,) if np.shape(lo) == (NU,) else (n, NU))
+            u_hi = _array("u_hi", hi, (NU,) if np.shape(hi) == (NU,) else (n, NU))
             if (u_lo > u_hi).any():
                 k, j = np.argwhere(np.broadcast_to(u_lo > u_hi, (n, NU)))[0]
                 lo, hi = np.broadcast_to(u_lo, (n, NU)), np.broadcast_to(u_hi, (n, NU))
@@ -346,12 +346,21 @@ class NMPCSolverBase(WarmStartSolver):
 
 
 def _array(name: str, value, shape: tuple[int, ...] | None, *, allow_nan: bool = False) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise TestbedError(f"{name} must be a float array, got {type(value).__name__}") from err
+    if type(value) is np.ndarray and value.dtype == np.float64:  # the usual case, at every solve
+        arr = value
+    else:
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise TestbedError(f"{name} must be a float array, got {type(value).__name__}") from err
     if shape is not None and arr.shape != shape:
         raise TestbedError(f"{name} has shape {arr.shape}, expected {shape}")
-    if not allow_nan and not np.isfinite(arr).all():
+    if not allow_nan and not finite(arr):
         raise TestbedError(f"{name} contains NaN or inf; references and bounds must be finite")
     return arr
+
+
+def finite(arr: np.ndarray) -> bool:
+    """True if every element of ``arr`` is finite: its sum is (a NaN or inf propagates into it),
+    or, where the sum overflowed, each element is (``np.isfinite``: twice the cost of the sum)."""
+    return math.isfinite(arr.sum()) or bool(np.isfinite(arr).all())

@@ -315,3 +315,10 @@ int ocp_solve(void *handle, int mode, const double *w, double *w_next, double *k
     stats[1] = status;
     return status;
 }
+
+/* One SQP iteration in one call: ocp_linearise, then ocp_solve in speed mode. */
+int ocp_step(void *handle, const double *w, const double *x0, const double *p, const double *pt, double *w_next,
+             double *kkt, double *stats) {
+    ocp_linearise(handle, w, x0, p, pt);
+    return ocp_solve(handle, 0, w, w_next, kkt, stats);
+}

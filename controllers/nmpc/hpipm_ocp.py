@@ -39,7 +39,7 @@ logger = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("hpipm_ocp.c")
 MODES = {"speed": 0, "balance": 1, "robust": 2}
-_SYMBOLS = ("ocp_new", "ocp_free", "ocp_linearise", "ocp_solve")
+_SYMBOLS = ("ocp_new", "ocp_free", "ocp_linearise", "ocp_solve", "ocp_step")
 
 
 def enabled(name: str = "nmpc_ocp") -> bool:
@@ -88,6 +88,8 @@ def build(name: str, stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL |
     lib.ocp_linearise.argtypes = [ptr] * 5
     lib.ocp_solve.restype = c_int
     lib.ocp_solve.argtypes = [ptr, c_int] + [ptr] * 4
+    lib.ocp_step.restype = c_int
+    lib.ocp_step.argtypes = [ptr] * 8
     return lib
 
 
@@ -121,6 +123,7 @@ class OcpQp:
         self.kkt, self.stats = np.zeros(3), np.zeros(2)
         self._in = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.p_terminal))
         self._out = tuple(a.ctypes.data for a in (self.w, self.w_next, self.kkt, self.stats))
+        self._step = (lib.ocp_step, (handle, *self._in, *self._out[1:]))
 
     @classmethod
     def build(
@@ -160,10 +163,10 @@ class OcpQp:
         return self._lib.ocp_solve(self._handle, MODES[mode], *self._out)
 
     def step(self) -> None:
-        """One SQP iteration: the QP at ``w`` linearised and solved in speed mode (``run_sqp``'s
-        ``evaluate``)."""
-        self.linearise()
-        self.solve("speed")
+        """One SQP iteration: the QP at ``w`` linearised and solved in speed mode, in one call
+        (``run_sqp``'s ``evaluate``)."""
+        fn, args = self._step
+        fn(*args)
 
 
 class OcpQpUser:

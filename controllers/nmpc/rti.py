@@ -50,7 +50,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.nmpc import blasfeo, hpipm_ocp
-from controllers.nmpc.base import NMPCSolverBase
+from controllers.nmpc.base import NMPCSolverBase, finite
 from controllers.nmpc.codegen import compiled
 from controllers.nmpc.hpipm_ocp import OcpQpUser
 from controllers.nmpc.problem import NG, NU, NX, RATE, NMPCConfig, rk4_step, state_error
@@ -242,8 +242,8 @@ def bind_buffer(step: ca.Function) -> tuple[list[np.ndarray], list[np.ndarray], 
 
 def _qp_solved(kkt: np.ndarray, w_next: np.ndarray) -> tuple[bool, list[float]]:
     """(all three KKT residuals below :data:`KKT_TOL` and the step finite, the residuals)."""
-    residuals = kkt.tolist()
-    return all(r < KKT_TOL for r in residuals) and bool(np.isfinite(w_next).all()), residuals  # NaN fails
+    residuals = stat, prim, comp = kkt.tolist()
+    return stat < KKT_TOL and prim < KKT_TOL and comp < KKT_TOL and finite(w_next), residuals  # NaN fails
 
 
 def run_sqp(
