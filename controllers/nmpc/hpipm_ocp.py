@@ -123,7 +123,7 @@ class OcpQp:
         self.kkt, self.stats = np.zeros(3), np.zeros(2)
         self._in = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.p_terminal))
         self._out = tuple(a.ctypes.data for a in (self.w, self.w_next, self.kkt, self.stats))
-        self._step = (lib.ocp_step, (handle, *self._in, *self._out[1:]))
+        self._step_fn, self._step_args = lib.ocp_step, (handle, *self._in, *self._out[1:])
 
     @classmethod
     def build(
@@ -165,8 +165,7 @@ class OcpQp:
     def step(self) -> None:
         """One SQP iteration: the QP at ``w`` linearised and solved in speed mode, in one call
         (``run_sqp``'s ``evaluate``)."""
-        fn, args = self._step
-        fn(*args)
+        self._step_fn(*self._step_args)
 
 
 class OcpQpUser:
