@@ -204,7 +204,7 @@ static double absmax(const double *v, int n, double m) {
 
 /* The QP of the SQP iterate w (nw = n nz + nx) for x0 (nx), the stage parameters p (n x np,
  * row-major) and the terminal ones pt (npt): linearised stage by stage, condensed where set. */
-void ocp_linearise(void *handle, const double *w, const double *x0, const double *p, const double *pt) {
+static void ocp_linearise(void *handle, const double *w, const double *x0, const double *p, const double *pt) {
     Ocp *s = (Ocp *)handle;
     const int n = s->n, nx = s->nx, nu = s->nu, ng = s->ng, nz = s->nz, nc = s->nc;
     const double inf = s->inf;
@@ -276,7 +276,7 @@ void ocp_linearise(void *handle, const double *w, const double *x0, const double
     if (s->n2 < n) d_part_cond_qp_cond(&s->qp, &s->qp2, &s->cond_arg, &s->cond_ws);
 }
 
-/* Solve the QP of the last ocp_linearise in mode 0 (speed), 1 (balance) or 2 (robust); writes
+/* Solve the QP of the last ocp_linearise (ocp_step) in mode 0 (speed), 1 (balance) or 2 (robust); writes
  * w_next = w + step (nw), kkt = [stationarity, infeasibility, complementarity] (see the file's
  * comment) and stats = [IPM iterations, HPIPM status]; -> HPIPM's status (0: solved). */
 int ocp_solve(void *handle, int mode, const double *w, double *w_next, double *kkt, double *stats) {

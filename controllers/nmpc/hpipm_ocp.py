@@ -39,7 +39,7 @@ logger = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("hpipm_ocp.c")
 MODES = {"speed": 0, "balance": 1, "robust": 2}
-_SYMBOLS = ("ocp_new", "ocp_free", "ocp_linearise", "ocp_solve", "ocp_step")
+_SYMBOLS = ("ocp_new", "ocp_free", "ocp_solve", "ocp_step")
 
 
 def enabled(name: str = "nmpc_ocp") -> bool:
@@ -84,8 +84,6 @@ def build(name: str, stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL |
     lib.ocp_new.argtypes = [c_int] * 7 + [c_double, ctypes.POINTER(c_int)]
     lib.ocp_free.restype = None
     lib.ocp_free.argtypes = [ptr]
-    lib.ocp_linearise.restype = None
-    lib.ocp_linearise.argtypes = [ptr] * 5
     lib.ocp_solve.restype = c_int
     lib.ocp_solve.argtypes = [ptr, c_int] + [ptr] * 4
     lib.ocp_step.restype = c_int
@@ -98,8 +96,9 @@ class OcpQp:
 
     Write the SQP iterate and the problem into ``w`` (N nz + nx, the stage blocks [x_k, u_k] then
     x_N), ``x0`` (nx), ``p`` (N, np: each stage's parameters) and ``p_terminal`` (npt), call
-    :meth:`linearise` once, then :meth:`solve` (again in another mode to re-solve the same QP);
-    read ``w_next``, ``kkt`` (3) and ``stats`` = [IPM iterations, HPIPM status].
+    :meth:`step` (the QP linearised at ``w`` and solved in speed mode), then :meth:`solve` where
+    the same QP is to be solved again in another mode; read ``w_next``, ``kkt`` (3) and
+    ``stats`` = [IPM iterations, HPIPM status].
     """
 
     def __init__(
@@ -121,9 +120,9 @@ class OcpQp:
         self.w, self.w_next, self.x0 = np.zeros(nw), np.zeros(nw), np.zeros(nx)
         self.p, self.p_terminal = np.zeros((steps, n_p)), np.zeros(max(n_pt, 1))
         self.kkt, self.stats = np.zeros(3), np.zeros(2)
-        self._in = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.p_terminal))
+        inputs = tuple(a.ctypes.data for a in (self.w, self.x0, self.p, self.p_terminal))
         self._out = tuple(a.ctypes.data for a in (self.w, self.w_next, self.kkt, self.stats))
-        self._step_fn, self._step_args = lib.ocp_step, (handle, *self._in, *self._out[1:])
+        self._step_fn, self._step_args = lib.ocp_step, (handle, *inputs, *self._out[1:])
 
     @classmethod
     def build(
@@ -154,12 +153,8 @@ class OcpQp:
             record(name, f"python: {err}")
             return None
 
-    def linearise(self) -> None:
-        """The QP at ``w`` for the problem in the input arrays (condensed where set)."""
-        self._lib.ocp_linearise(self._handle, *self._in)
-
     def solve(self, mode: str = "speed") -> int:
-        """Solve the last linearised QP in HPIPM's ``mode`` -> HPIPM's status (0: solved)."""
+        """Solve the last step's QP again in HPIPM's ``mode`` -> HPIPM's status (0: solved)."""
         return self._lib.ocp_solve(self._handle, MODES[mode], *self._out)
 
     def step(self) -> None:
@@ -170,9 +165,17 @@ class OcpQp:
 
 class OcpQpUser:
     """What an NMPC solving on an :class:`OcpQp` (its ``_ocp``, None where it fell back to
-    casadi's conic layer) shows of it."""
+    casadi's conic layer) shares: the binding of ``run_sqp``'s arrays and evaluation to it, and
+    :attr:`qp_interface`."""
 
     _ocp: OcpQp | None = None
+
+    def _use_ocp(self, qp: OcpQp) -> None:
+        """Solve on ``qp``: the SQP's iterate, x0, step and KKT residuals are its arrays, one
+        SQP iteration is its :meth:`OcpQp.step`."""
+        self._ocp = qp
+        self._w_in, self._x0_in, self._w_next, self._kkt = qp.w, qp.x0, qp.w_next, qp.kkt
+        self._eval = qp.step
 
     @property
     def qp_interface(self) -> str:

@@ -61,9 +61,6 @@ logger = logging.getLogger(__name__)
 blasfeo.activate()  # before the hpipm plugin first loads: HPIPM on the AVX2 BLASFEO where installed
 
 NZ = NX + NU + 1  # stage block [x_k, u_k, s_{k+1}]
-STAGE_PARAMETERS = (
-    NX + 3 * NU + 1
-)  # per stage on the OCP interface: [x_r,k (13), u_r,k, u_lo,k, u_hi,k (4 each), rate bound]
 QP_OPTIONS = {
     "hpipm": {"hpipm": {"mode": "speed", "iter_max": 50}, "inf": 1e4},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
@@ -97,9 +94,8 @@ def stage_functions(params: QuadrotorParams, config: NMPCConfig, *, dense: bool 
     z = [x_k, u_k, s_{k+1}] (18) and xn = x_{k+1}: H (18 x 18) and g of the stage cost in Δz, J
     (19 x 31) the rows [dynamics defect (13), rate rows (6)] in [Δz, Δxn], their bounds, the
     boxes of Δz; terminal(xN, xrN) -> (H_N, g_N). ``dense``: H, J and H_N as dense column-major
-    matrices and the stage's parameters as one vector [xr, ur, ulo, uhi, rb]
-    (:data:`STAGE_PARAMETERS`; HPIPM's OCP interface, :mod:`controllers.nmpc.hpipm_ocp`), else
-    their nonzeros and separate inputs.
+    matrices and the stage's parameters as one vector [xr (13), ur, ulo, uhi (4 each), rb] (HPIPM's
+    OCP interface, :mod:`controllers.nmpc.hpipm_ocp`), else their nonzeros and separate inputs.
     """
     F = rk4_step(params, config.dt)
     sq = np.sqrt(config.stage_cost_scale * np.asarray(config.state_weights, float))
@@ -124,7 +120,7 @@ def stage_functions(params: QuadrotorParams, config: NMPCConfig, *, dense: bool 
     lbz = ca.vertcat(-ca.inf * ca.DM.ones(NX), ulo - u, -s)
     ubz = ca.vertcat(ca.inf * ca.DM.ones(NX), uhi - u, ca.inf)
     outputs = [out(hess), grad, out(jac), lba, uba, lbz, ubz]
-    if dense:  # HPIPM's OCP interface: one parameter vector per stage, STAGE_PARAMETERS
+    if dense:  # HPIPM's OCP interface: one parameter vector per stage
         stage = ca.Function("ocp_stage", [z, xn, ca.vertcat(xr, ur, ulo, uhi, rb)], outputs)
     else:
         stage = ca.Function("nmpc_stage", [z, xn, xr, ur, ulo, uhi, rb], outputs)
@@ -312,9 +308,7 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
         hpipm = config.qp_solver == "hpipm"
         self._ocp = _ocp_qp(params, config) if hpipm and config.qp_interface == "ocp" else None
         if self._ocp is not None:  # HPIPM's OCP interface: the QP built and solved in C
-            qp = self._ocp
-            self._w_in, self._x0_in, self._w_next, self._kkt = qp.w, qp.x0, qp.w_next, qp.kkt
-            self._eval = qp.step
+            self._use_ocp(self._ocp)
             self._retry_parts = None
             self._balance = True  # a near miss re-solved in balance mode (the same QP: no linearisation)
             h_nnz = a_nnz = "-"
@@ -362,7 +356,7 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
     ) -> tuple[np.ndarray, int, bool, str]:
         self._w_in[:] = guess
         self._x0_in[:] = x0
-        if self._ocp is not None:  # one row of parameters per stage (STAGE_PARAMETERS)
+        if self._ocp is not None:  # one row of parameters per stage, as stage_functions(dense=True) takes them
             p = self._ocp.p
             p[:, :NX] = x_ref[:-1]
             p[:, NX : NX + NU] = u_ref
@@ -402,24 +396,21 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
     def _resolve(self, mode: str, iter_max: int) -> None:
         """The current SQP iteration again with HPIPM in ``mode``; its step function is built on
         first use (once per solver: not counted in the retry time, which is the QP's own)."""
-        if self._ocp is not None:  # the same QP again, in another mode
-            start = time.perf_counter()
-            self._ocp.solve(mode)
-            self._retries.count += 1
-            self._retries.time += time.perf_counter() - start
-            return
-        if mode not in self._resolvers:
+        if self._ocp is None and mode not in self._resolvers:
             qp_data, h_sp, a_sp = self._retry_parts
             opts = dict(QP_OPTIONS["hpipm"], error_on_fail=False)
             opts["hpipm"] = dict(opts["hpipm"], mode=mode, iter_max=iter_max)
             qp = ca.conic(f"nmpc_qp_{mode}", "hpipm", {"h": h_sp, "a": a_sp}, opts)
             self._resolvers[mode] = bind_buffer(build_step_function(qp_data, qp, h_sp, a_sp))
         start = time.perf_counter()
-        args, results, _buf, evaluate = self._resolvers[mode]
-        for mine, theirs in zip(self._args, args):
-            theirs[:] = mine
-        evaluate()
-        self._w_next[:], self._kkt[:], self._qp_cost[:] = results
+        if self._ocp is not None:  # the same QP again, in another mode (no relinearisation)
+            self._ocp.solve(mode)
+        else:
+            args, results, _buf, evaluate = self._resolvers[mode]
+            for mine, theirs in zip(self._args, args):
+                theirs[:] = mine
+            evaluate()
+            self._w_next[:], self._kkt[:], self._qp_cost[:] = results
         self._retries.count += 1
         self._retries.time += time.perf_counter() - start
 
@@ -430,5 +421,13 @@ def _ocp_qp(params: QuadrotorParams, config: NMPCConfig):
     if not config.compile:
         return None
     stage, terminal, *_ = stage_functions(params, config, dense=True)
-    caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)
-    return hpipm_ocp.OcpQp.build("nmpc_ocp", stage, terminal, config.steps, config.qp_condensing, iter_max=caps)
+    return hpipm_ocp.OcpQp.build(
+        "nmpc_ocp", stage, terminal, config.steps, config.qp_condensing, iter_max=ocp_iteration_caps()
+    )
+
+
+def ocp_iteration_caps() -> tuple[int, int, int]:
+    """HPIPM's iteration caps on the OCP interface, as on the conic layer: speed and balance mode
+    :data:`QP_OPTIONS`' ``iter_max``, the robust retry :data:`ROBUST_ITER_MAX` (read when a
+    solver is built)."""
+    return (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)

@@ -37,9 +37,9 @@ from controllers.nmpc.codegen import compiled
 from controllers.nmpc.ipopt import WarmStartedIpopt
 from controllers.nmpc.rti import (
     QP_OPTIONS,
-    ROBUST_ITER_MAX,
     bind_buffer,
     build_step_function,
+    ocp_iteration_caps,
     run_sqp,
     triplet_permutation,
 )
@@ -170,7 +170,7 @@ def ocp_stage_functions(params: WingParams, config: WingNMPCConfig) -> tuple[ca.
         [hess, grad, ca.densify(jac), -con, -con, ca.vertcat(-free, -ub - u), ca.vertcat(free, ub - u)],
     )
     xt, pt = ca.SX.sym("xN", NX), ca.SX.sym("pN")
-    terminal = ca.Function("ocp_terminal", [xt, pt], [ca.DM(np.diag(2 * q_n)), 2 * ca.DM(q_n) * xt + 0 * pt])
+    terminal = ca.Function("ocp_terminal", [xt, pt], [ca.DM(np.diag(2 * q_n)), 2 * ca.DM(q_n) * xt])  # pt unused
     return stage, terminal
 
 
@@ -238,22 +238,14 @@ class WingNMPC(hpipm_ocp.OcpQpUser, WingNMPCSolverBase):
                 f"WingNMPCConfig.qp_solver {config.qp_solver!r} is not a casadi conic "
                 "plugin of this install; use 'hpipm' (or osqp, qrqp)"
             )
-        self._ocp = None
         if config.qp_solver == "hpipm" and config.qp_interface == "ocp" and config.compile:
             stage, terminal = ocp_stage_functions(params, config)
-            caps = (QP_OPTIONS["hpipm"]["hpipm"]["iter_max"],) * 2 + (ROBUST_ITER_MAX,)
-            self._ocp = hpipm_ocp.OcpQp.build(
-                "wing_nmpc_ocp", stage, terminal, config.steps, config.qp_condensing, iter_max=caps
+            qp = hpipm_ocp.OcpQp.build(
+                "wing_nmpc_ocp", stage, terminal, config.steps, config.qp_condensing, iter_max=ocp_iteration_caps()
             )
-        if self._ocp is not None:  # HPIPM's OCP interface: the QP built and solved in C
-            self._w_in, self._x0_in, self._w_next, self._kkt = (
-                self._ocp.w,
-                self._ocp.x0,
-                self._ocp.w_next,
-                self._ocp.kkt,
-            )
-            self._eval = self._ocp.step
-            return
+            if qp is not None:  # HPIPM's OCP interface: the QP built and solved in C
+                self._use_ocp(qp)
+                return
         qp_data, h_sp, a_sp = build_qp_function(params, config)
         opts = dict(QP_OPTIONS.get(config.qp_solver, {}), error_on_fail=False)
         qp = ca.conic("wing_nmpc_qp", config.qp_solver, {"h": h_sp, "a": a_sp}, opts)
