@@ -33,7 +33,7 @@ typedef struct {
 } OcpMode;
 
 typedef struct {
-    int n, n2, nx, nu, ng, np, npt, nz, nc, nj;
+    int n, n2, nx, nu, ng, np, nz, nc, nj;
     double inf, gnorm;
     struct d_ocp_qp_dim dim, dim2;
     struct d_ocp_qp qp, qp2;
@@ -91,10 +91,10 @@ static int ocp_make_modes(Ocp *s, struct d_ocp_qp_dim *dim, const int *iter_max)
 }
 
 /* The solver for horizon n with nx states, nu inputs (the stage block after x_k in the casadi
- * stage: z_k = [x_k, u_k], nz = nx + nu), ng general rows per stage, np stage and npt terminal
- * parameters; condensed to n2 stages (n2 >= n: not condensed); infinite bounds replaced by
+ * stage: z_k = [x_k, u_k], nz = nx + nu), ng general rows per stage, np parameters per stage;
+ * condensed to n2 stages (n2 >= n: not condensed); infinite bounds replaced by
  * +-inf; iteration caps per mode (speed, balance, robust). NULL on failure. */
-void *ocp_new(int n, int n2, int nx, int nu, int ng, int np, int npt, double inf, const int *iter_max) {
+void *ocp_new(int n, int n2, int nx, int nu, int ng, int np, double inf, const int *iter_max) {
     casadi_int sz_arg, sz_res, sz_iw, sz_w, t_arg, t_res, t_iw, t_w;
     if (n < 1 || nx < 1 || nu < 1 || ng < 0) return NULL;
     ocp_stage_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
@@ -105,7 +105,7 @@ void *ocp_new(int n, int n2, int nx, int nu, int ng, int np, int npt, double inf
     s->cs_w = (casadi_real *)calloc((size_t)(sz_w > t_w ? sz_w : t_w) + 1, sizeof(casadi_real));
     s->n = n;
     s->n2 = n2 < n ? n2 : n;
-    s->nx = nx, s->nu = nu, s->ng = ng, s->np = np, s->npt = npt;
+    s->nx = nx, s->nu = nu, s->ng = ng, s->np = np;
     s->nz = nx + nu, s->nc = nx + ng, s->nj = s->nz + nx;
     s->inf = inf;
     const int nz = s->nz, nc = s->nc;

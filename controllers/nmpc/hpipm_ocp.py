@@ -81,7 +81,7 @@ def build(name: str, stage: ca.Function, terminal: ca.Function) -> ctypes.CDLL |
         return None
     c_int, c_double, ptr = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
     lib.ocp_new.restype = ptr
-    lib.ocp_new.argtypes = [c_int] * 7 + [c_double, ctypes.POINTER(c_int)]
+    lib.ocp_new.argtypes = [c_int] * 6 + [c_double, ctypes.POINTER(c_int)]
     lib.ocp_free.restype = None
     lib.ocp_free.argtypes = [ptr]
     lib.ocp_solve.restype = c_int
@@ -111,7 +111,7 @@ class OcpQp:
         iter_max: tuple[int, int, int],
     ):
         nx, nu, ng, n_p, n_pt = dims
-        handle = lib.ocp_new(steps, condensing, nx, nu, ng, n_p, n_pt, inf, (ctypes.c_int * 3)(*iter_max))
+        handle = lib.ocp_new(steps, condensing, nx, nu, ng, n_p, inf, (ctypes.c_int * 3)(*iter_max))
         if not handle:  # out of memory, or casadi's work sizes beyond the C's fixed tables
             raise MemoryError(f"HPIPM's OCP QP for N = {steps}, condensed to {condensing}, could not be set up")
         self._lib, self._handle = lib, handle
