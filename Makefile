@@ -60,7 +60,7 @@ golden: setup
 mutate: setup
 	$(PY) -m pip install --quiet -e ".[test,mutate]"
 	rm -rf mutants
-	MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(VENV)/bin/mutmut run --max-children $${MUTATE_JOBS:-2} || true
+	NUMBA_DISABLE_JIT=1 MUJOCO_GL=$${MUJOCO_GL:-osmesa} $(VENV)/bin/mutmut run --max-children $${MUTATE_JOBS:-2} || true
 	$(PY) scripts/mutation_scores.py
 
 clean:

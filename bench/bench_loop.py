@@ -7,8 +7,8 @@ by ``time.perf_counter_ns`` accumulators wrapped around them in the child proces
 project's code carries no timer): ``mujoco.mj_step`` / ``mj_forward`` / ``mj_rnePostConstraint``
 (with whatever passive callback the plant installed: its kind is printed), every casadi
 ``Function`` call and ``FunctionBuffer`` evaluation (the NMPC's SQP steps, HPIPM inside), and every
-ctypes function found on the controller and the sensor suite (the compiled INDI tick, the sensor
-filter). The real-time factor comes from unwrapped flights; the wrapped flight's wall time beside
+ctypes function and numba-compiled function found on the controller and the sensor suite (the
+INDI tick, the sensor filter). The real-time factor comes from unwrapped flights; the wrapped flight's wall time beside
 it is the timers' own cost.
 
     .venv/bin/python bench/bench_loop.py [--baseline afecd8d] [--repeats 3] [--scenario race1] [--buckets]
@@ -45,7 +45,7 @@ BUCKETS = (
     ("controllers.nmpc", "QuadrotorNMPC", "solve", "    QuadrotorNMPC.solve (nmpc/base.py)"),
     ("controllers.nmpc.rti", None, "run_sqp", "      rti.run_sqp (the casadi buffer inside)"),
     ("controllers.quadrotor_cascade", "_IndiCascade", "_indi_native", "  _IndiCascade._indi_native"),
-    ("controllers.indi.native", "NativeTick", "step", "    NativeTick.step (the C tick inside)"),
+    ("controllers.indi.native", "NativeTick", "step", "    NativeTick.step (the compiled tick inside)"),
     ("controllers.tightening", "ConstraintTightener", "update", "    ConstraintTightener.update"),
     ("controllers.tightening", "ConstraintTightener", "sets", "  ConstraintTightener.sets"),
     ("controllers.nmpc_stage", "NmpcStage", "setpoint", "  NmpcStage.setpoint"),
@@ -117,6 +117,8 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
             for key, value in list(vars(obj).items()):
                 if isinstance(value, ctypes._CFuncPtr):
                     setattr(obj, key, wrap(value, f"C {type(obj).__name__}.{key}"))
+                elif hasattr(value, "py_func") and hasattr(value, "overloads"):  # a numba-compiled law
+                    setattr(obj, key, wrap(value, f"numba {type(obj).__name__}.{key}"))
                 elif hasattr(value, "__dict__") and not isinstance(value, type) and type(value).__module__ != "mujoco":
                     todo.append((value, f"{path}.{key}"))
                 elif isinstance(value, (list, tuple, dict)):

@@ -16,7 +16,8 @@ Solver (pure numpy/scipy):
    G1 have the yaw pattern ``s`` as null vector, so the thrusts meeting them are
    ``u = u_a + λ s``, ``u_a = G1⁻¹ [T, τ_x, τ_y, 0]``; along that line the yaw row (G1 and
    G2 terms) is strictly increasing in λ and the box is an interval of λ. (56) then reduces
-   to one monotone scalar root, found with ``scipy.optimize.brentq``: zero residual.
+   to one monotone scalar root, found by Brent's method: zero residual. This path is
+   :func:`controllers.indi.laws.allocate_exact`, the law the flights' compiled tick runs.
 2. *Saturated path*. First a convex surrogate in thrust space, the G2 term linearised at
    the previous command, solved as one bounded linear least-squares problem (this is the
    global optimum of (56) when G2 is off). With G2 on, Gauss-Newton in ω then refines it on
@@ -45,6 +46,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from controllers.indi import laws
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
 
@@ -117,6 +119,10 @@ class RotorAllocator:
         self._u_hi_v = np.full(4, params.thrust_max)
         self._w_floor = config.linearisation_floor * self._w_hi
         self._G1_inv = np.linalg.inv(self._G1)
+        self._G1_inv3 = np.ascontiguousarray(self._G1_inv[:, :3])
+        if np.any(self._K[:3]):
+            raise TestbedError("RotorAllocator: G2 must act on the yaw row only (rows 0-2 zero), as (39) has it")
+        self._K_yaw = np.ascontiguousarray(self._K[3])
         self._spin = ROTOR_SPIN_SIGNS.astype(float)
         self._omega_prev = np.full(4, params.hover_rotor_speed)
 
@@ -136,8 +142,10 @@ class RotorAllocator:
     # ---------------------------------------------------------------- model
     def predicted_wrench(self, *, omega: np.ndarray, omega_prev: np.ndarray) -> np.ndarray:
         """``G1 c_t ω∘² + G2 Δt⁻¹ (ω - ω_prev)``, shape (4,) [N, N m]."""
-        omega = np.asarray(omega, dtype=float)
-        return self._G1 @ (self._ct * omega * omega) + self._K @ (omega - omega_prev)
+        return laws.predicted_wrench(
+            np.ascontiguousarray(omega, dtype=float), np.ascontiguousarray(omega_prev, dtype=float),
+            self._G1, self._K_yaw, self._ct,
+        )  # fmt: skip
 
     def _residual(self, omega: np.ndarray, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
         return target - self._G1 @ (self._ct * omega * omega) - self._K @ (omega - w_prev)
@@ -172,52 +180,15 @@ class RotorAllocator:
         self._omega_prev = omega
         return self._result(omega, target, w_prev, status="ok", path=path, iterations=iterations, t0=t0)
 
-    def _lambda_interval(self, u_a: np.ndarray) -> tuple[float, float]:
-        """λ range keeping ``u_a + λ s`` in the thrust box (empty if lo > hi)."""
-        s = self._spin
-        ends_a = s * (self.params.thrust_min - u_a)
-        ends_b = s * (self.params.thrust_max - u_a)
-        return float(np.max(np.minimum(ends_a, ends_b))), float(np.min(np.maximum(ends_a, ends_b)))
-
-    def _yaw_mismatch(self, lam: float, u_a: np.ndarray, yaw: float, w_prev: np.ndarray) -> float:
-        """Yaw-row residual (model minus demand) along ``u = u_a + λ s``: increasing in λ."""
-        u = np.maximum(u_a + lam * self._spin, 0.0)
-        omega = np.sqrt(u / self._ct)
-        return float(self._G1[3] @ u + self._K[3] @ (omega - w_prev) - yaw)
-
     def _solve_exact(self, target: np.ndarray, w_prev: np.ndarray):
-        """Exact solution when one exists in the box, else (None, 0).
-
-        The T, τ_x, τ_y rows of G1 have the yaw pattern ``s`` as null vector, so every thrust
-        vector meeting them is ``u = u_a + λ s`` with ``u_a = G1⁻¹ [T, τ_x, τ_y, 0]``; on that
-        line the yaw row is strictly increasing in λ, and the box is an interval of λ. The
-        problem is thus one monotone scalar root, found by Brent's method."""
-        u_a = self._G1_inv[:, :3] @ target[:3]
-        lam_lo, lam_hi = self._lambda_interval(u_a)
-        if lam_lo > lam_hi:
-            return None, 0
-        args = (u_a, target[3], w_prev)
-        f_lo, f_hi = self._yaw_mismatch(lam_lo, *args), self._yaw_mismatch(lam_hi, *args)
-        if f_lo > 0.0 or f_hi < 0.0:
-            return None, 0
-        if f_lo == 0.0 or f_hi == 0.0:
-            lam = lam_lo if f_lo == 0.0 else lam_hi
-            iterations = 0
-        else:
-            from scipy.optimize import brentq  # here, not at import: scipy.optimize costs ~0.5 s
-
-            lam, res = brentq(
-                self._yaw_mismatch,
-                lam_lo,
-                lam_hi,
-                args=args,
-                xtol=1e-14,
-                rtol=4 * np.finfo(float).eps,
-                full_output=True,
-            )
-            iterations = res.iterations
-        u = np.clip(u_a + lam * self._spin, self.params.thrust_min, self.params.thrust_max)
-        return np.sqrt(u / self._ct), iterations
+        """Exact solution when one exists in the box, else (None, 0): the one monotone scalar
+        root of :func:`controllers.indi.laws.allocate_exact` (Brent's method), the law the
+        flights' compiled tick runs."""
+        solved, omega, iterations = laws.allocate_exact(
+            target, np.ascontiguousarray(w_prev, dtype=float), self._G1_inv3, self._G1[3], self._K_yaw,
+            self._spin, self._ct, self.params.thrust_min, self.params.thrust_max, self._w_lo, self._w_hi,
+        )  # fmt: skip
+        return (omega, int(iterations)) if solved else (None, 0)
 
     def _surrogate(self, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
         """Convex surrogate in thrust space: G2 term linearised at the previous command,

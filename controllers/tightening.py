@@ -4,7 +4,8 @@
   ``u_res = ||u_c(ω_c) - u_0||`` (42) [N]. Wiring: τ_ext is the inner loop's
   ``disturbance.torque`` (48) (the thesis' "(53)" is a typo), τ(ω_c) the allocation's
   ``wrench[1:4]`` (G1 and G2 terms, so an exact allocation gives ``τ_res = ||I_v⁻¹ τ_tilt||``),
-  τ_NMPC ``= G1 u_0`` rows 1-3, u_c the allocation's ``thrusts``.
+  τ_NMPC ``= G1 u_0`` rows 1-3, u_c the allocation's ``thrusts``. Both are
+  :mod:`controllers.indi.laws` (the one source the compiled tick runs).
 * Their suprema over a sliding window (0.03 s, just under one 30 Hz filter period) stand in
   for the thesis' ``sup_s`` (:class:`SlidingWindowMax`, a monotonic deque, O(1) amortised).
 * Tightened sets: the body-rate box ``[-Ω_max, Ω_max]³`` minus the 2-norm ball (45) of radius
@@ -31,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.indi import laws
+from controllers.indi.attitude import _diagonal, _vector3
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
 
@@ -43,13 +46,19 @@ def torque_residue(
 ) -> float:
     """(41) ``||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` [rad/s²]; torques (3,) [N m] in the body
     frame; ``torque_alloc`` is the torque the allocation predicts for ω_c."""
-    diff = np.asarray(torque_ext) + np.asarray(torque_alloc) - np.asarray(torque_nmpc)
-    return float(np.linalg.norm(np.linalg.solve(inertia, diff)))
+    return float(
+        laws.torque_residue(_diagonal(inertia), _vector3(torque_ext), _vector3(torque_alloc), _vector3(torque_nmpc))
+    )
 
 
 def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float:
     """(42) ``||u_c(ω_c) - u_0||`` [N]; thrusts (4,) [N], ``u_c = c_t ω_c∘²``."""
-    return float(np.linalg.norm(np.asarray(thrusts_cmd) - np.asarray(thrusts_nmpc)))
+    return float(
+        laws.input_residue(
+            np.ascontiguousarray(thrusts_cmd, dtype=float).reshape(4),
+            np.ascontiguousarray(thrusts_nmpc, dtype=float).reshape(4),
+        )
+    )
 
 
 _TIME_TOL = 1e-9  # s, per second of window: far below any sample period, far above float rounding

@@ -19,7 +19,8 @@ import pytest
 from scipy.optimize import lsq_linear
 
 from controllers.allocation import AllocationConfig, RotorAllocator
-from testbed.core.quadrotor_params import QuadrotorParams
+from controllers.indi import laws
+from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
 
 PARAMS = QuadrotorParams()
 W_MAX = PARAMS.rotor_speed_max
@@ -216,12 +217,19 @@ def test_demand_on_the_edge_of_the_attainable_set_is_met_exactly(end):
     for _ in range(10):
         w_prev = rng.uniform(800.0, 1600.0, 4)
         target = np.array([rng.uniform(10.0, 25.0), *rng.normal(0.0, 0.3, 2), 0.0])
-        u_a = alloc._G1_inv[:, :3] @ target[:3]
-        lam_lo, lam_hi = alloc._lambda_interval(u_a)
+        # the line u = u_a + λ s and its λ interval, checked against numpy from the docstring;
+        # the yaw set with the law's own arithmetic, so the root is the interval's end to the bit
+        spin = ROTOR_SPIN_SIGNS.astype(float)
+        args = (alloc._G1_inv3, spin, PARAMS.thrust_min, PARAMS.thrust_max)
+        u_a, lam_lo, lam_hi = laws.thrust_line(target, *args)
+        ends = np.stack([spin * (PARAMS.thrust_min - u_a), spin * (PARAMS.thrust_max - u_a)])
+        np.testing.assert_allclose(u_a, np.linalg.inv(PARAMS.G1)[:, :3] @ target[:3], rtol=1e-13, atol=1e-13)
+        assert (lam_lo, lam_hi) == (np.max(ends.min(axis=0)), np.min(ends.max(axis=0)))
         if lam_lo > lam_hi:
             continue
         lam = lam_lo if end == "low" else lam_hi
-        target[3] = alloc._yaw_mismatch(lam, u_a, 0.0, w_prev)  # the yaw at that end
+        k_yaw = PARAMS.G2[3] / alloc.config.dt
+        target[3] = laws.yaw_mismatch(lam, u_a, spin, PARAMS.G1[3].copy(), k_yaw, CT, 0.0, w_prev)
         result = alloc.allocate(thrust=target[0], torque=target[1:], omega_prev=w_prev)
         assert result.info["path"] == "exact" and result.info["iterations"] == 0
         assert np.all(np.isfinite(result.omega))

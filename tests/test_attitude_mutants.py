@@ -3,9 +3,9 @@ rotation (non-unit inputs, the 90-180 degree range, the antiparallel case), the 
 of the error decomposition, the quaternion checks, the exact tilt law (55) with its rate
 term, and what the inner loops hand on (rate error sign, the thrust they choose, their outputs).
 
-The antiparallel axis is a choice (any perpendicular axis is a shortest rotation): the code
-crosses with x, then y; the compiled tick (``native_tick.c``) makes the same choice, and the two
-must agree, so the choice is pinned here.
+The antiparallel axis is a choice (any perpendicular axis is a shortest rotation): the law
+(controllers/indi/laws.py, what the flights' compiled tick runs) crosses with x, then y, and the
+choice is pinned here.
 """
 
 from __future__ import annotations

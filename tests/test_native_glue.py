@@ -1,11 +1,14 @@
-"""The ctypes glue of the compiled INDI tick (controllers/indi/native.py): the switch, the
-parameter vector's layout, the state seeding, against hand values and the Python reference.
+"""The glue of the fused INDI tick (controllers/indi/native.py): the switch, the parameter
+record, the state seeding, the flat layouts, the interpreted fallback, against hand values and
+the API path.
 
-The compiled tick and the Python objects must agree from any seed, including "no previous
+The fused tick and the API path's objects must agree from any seed, including "no previous
 sample" (None), which the recorded-flight comparison in test_native_tick.py never starts from.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +18,6 @@ from controllers.indi import NmpcSetpoint, TiltPrioritizedGains, native
 from controllers.quadrotor_cascade import LooselyCoupledController, TightlyCoupledController
 from testbed.core import Measurement
 from testbed.core.quadrotor_params import QuadrotorParams
-
-pytestmark = pytest.mark.skipif(native._library() is None, reason="no C compiler: the Python path runs")
 
 PARAMS = QuadrotorParams()
 
@@ -34,37 +35,103 @@ def test_the_environment_switch(monkeypatch, value, on):
         assert tick.step_code == native.OK  # nothing has failed yet
 
 
-def test_no_library_means_the_python_path(monkeypatch):
-    """Without a compiled library (no C compiler) build gives None: the cascade then runs the
-    Python reference."""
-    monkeypatch.setattr(native, "_library", lambda: None)
-    assert native.NativeTick.build(PARAMS, dt=0.004, gains=None, allocation=AllocationConfig()) is None
-    assert TightlyCoupledController().native is None
+_INTERPRETED = """
+import json, sys
+import numpy as np
+from testbed.core import jit
+from tests.test_native_glue import tick_outputs_on_random_samples
+print(json.dumps({"path": jit.path(), "outputs": tick_outputs_on_random_samples().tolist()}))
+"""
 
 
-def test_parameter_vector_layout_by_hand():
+def tick_outputs_on_random_samples(n: int = 40) -> np.ndarray:
+    """The fused tick's outputs and states on ``n`` random samples (both laws), (2 n, Y + S)."""
+    rng = np.random.default_rng(11)
+    rows = []
+    for gains in (TiltPrioritizedGains(), None):
+        tick = native.NativeTick(native.parameters(PARAMS, dt=0.004, gains=gains, allocation=AllocationConfig()))
+        for _ in range(n):
+            tick.seed(rotor_speed=rng.uniform(800, 1600, 4), rate=rng.normal(0, 1, 3), omega_prev=np.full(4, 1100.0))
+            q = rng.normal(0, 1, 4)
+            tick.step(
+                specific_force=np.array([0.0, 0.0, 9.81]) + rng.normal(0, 2, 3),
+                rate=rng.normal(0, 1, 3),
+                rotor_speed=rng.uniform(800, 1600, 4),
+                quat=q / np.linalg.norm(q),
+                thrusts=rng.uniform(0.5, 4.0, 4),
+                setpoint_rate=rng.normal(0, 1, 3),
+                setpoint_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+            )
+            rows.append(np.r_[tick.outputs, tick.state, tick.step_code])
+    return np.array(rows)
+
+
+@pytest.mark.parametrize(
+    ("env", "path"),
+    [
+        ({"NUMBA_DISABLE_JIT": "1"}, "python: NUMBA_DISABLE_JIT=1"),
+        ({"TESTBED_BLOCK_NUMBA": "1"}, "python: numba cannot"),
+    ],
+)
+def test_the_laws_run_interpreted_without_numba_with_the_same_results(env, path):
+    """numba switched off (its own NUMBA_DISABLE_JIT) or not importable: the same Python source
+    runs interpreted and gives the compiled tick's results (to rounding: the interpreter's
+    math.hypot is not libm's), and provenance says which ran."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = _INTERPRETED
+    if "TESTBED_BLOCK_NUMBA" in env:  # a broken install: importing numba fails
+        code = "import sys; sys.modules['numba'] = None\n" + code
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env={**os.environ, **env},
+        cwd=str(Path(__file__).resolve().parents[1]),
+        check=True,
+    )
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert got["path"].startswith(path)
+    assert ("numba cannot be imported" in out.stderr) is ("TESTBED_BLOCK_NUMBA" in env)  # one warning, named
+    interpreted, compiled = np.array(got["outputs"]), tick_outputs_on_random_samples()
+    assert set(compiled[:, -1]) >= {native.OK, native.SATURATED}
+    np.testing.assert_allclose(interpreted, compiled, rtol=1e-12, atol=1e-12)
+
+
+def test_the_tick_records_what_ran():
+    from testbed.core import cbuild, jit
+
+    native.NativeTick.build(PARAMS, dt=0.004, gains=None, allocation=AllocationConfig())
+    assert cbuild.loaded()["indi_tick"] == jit.path()
+    assert jit.path().startswith("numba ") == jit.compiled()
+
+
+def test_parameter_record_by_hand():
     gains = TiltPrioritizedGains(k_r=1.5, k_y=0.7, rho=0.5, k_omega=(0.1, 0.2, 0.4), tilt_torque_floor=0.05)
-    p = native.parameter_vector(PARAMS, dt=0.004, gains=gains, allocation=AllocationConfig(dt=0.008))
-    assert p.shape == (native.P_SIZE,) and p.dtype == np.float64 and p.flags["C_CONTIGUOUS"]
-    np.testing.assert_array_equal(p[:5], [PARAMS.mass, PARAMS.thrust_coeff, *PARAMS.inertia])
-    assert p[5] == 0.004
-    np.testing.assert_array_equal(p[6:22], PARAMS.G1.ravel())
-    np.testing.assert_array_equal(p[22:26], PARAMS.G2[3])
-    np.testing.assert_array_equal(p[26:30], PARAMS.G2[3] / 0.008)  # the allocation's own Δt
-    np.testing.assert_array_equal(p[-11:], [1.5, 0.7, 0.5, 0.1, 0.2, 0.4, 1.0, 0.05, np.pi / 2, 1.0, 1.0])
-    assert p[-3] == np.pi / 2 and p[-2] == 1.0 and p[-1] == 1.0  # trigger, G2 in (49) by default, tilt law on
+    p = native.parameters(PARAMS, dt=0.004, gains=gains, allocation=AllocationConfig(dt=0.008))[0]
+    assert (p["mass"], p["thrust_coeff"], p["dt"]) == (PARAMS.mass, PARAMS.thrust_coeff, 0.004)
+    np.testing.assert_array_equal(p["inertia"], PARAMS.inertia)
+    np.testing.assert_array_equal(p["G1"], PARAMS.G1)
+    np.testing.assert_array_equal(p["G2z"], PARAMS.G2[3])
+    np.testing.assert_array_equal(p["K_yaw"], PARAMS.G2[3] / 0.008)  # the allocation's own Δt
+    np.testing.assert_allclose(p["G1_inv3"] @ PARAMS.G1[:3], np.eye(4) - np.outer(p["spin"], p["spin"]) / 4, atol=1e-12)
+    assert (p["u_min"], p["u_max"]) == (PARAMS.thrust_min, PARAMS.thrust_max)
+    assert (p["w_min"], p["w_max"]) == (PARAMS.rotor_speed_min, PARAMS.rotor_speed_max)
+    assert (p["k_r"], p["k_y"], p["rho"], p["torque_floor"], p["flip_angle"]) == (1.5, 0.7, 0.5, 0.05, np.pi / 2)
+    np.testing.assert_array_equal(p["k_omega"], [0.1, 0.2, 0.4])
+    assert p["normalise"] and p["tilt_law"] and p["rotor_acceleration_term"]
     # the allocation without G2: zeros; no gains: the defaults, flagged attitude-only
-    q = native.parameter_vector(
-        PARAMS, dt=0.004, gains=None, allocation=AllocationConfig(rotor_acceleration_term=False)
-    )
-    np.testing.assert_array_equal(q[26:30], 0.0)
-    assert q[-1] == 0.0
+    q = native.parameters(PARAMS, dt=0.004, gains=None, allocation=AllocationConfig(rotor_acceleration_term=False))[0]
+    np.testing.assert_array_equal(q["K_yaw"], 0.0)
+    assert not q["tilt_law"]
     d = TiltPrioritizedGains()
-    np.testing.assert_array_equal(q[-11:-3], [d.k_r, d.k_y, d.rho, *d.k_omega, 1.0, d.tilt_torque_floor])
-    r = native.parameter_vector(
-        PARAMS, dt=0.004, gains=None, allocation=AllocationConfig(), rotor_acceleration_term=False
-    )
-    assert r[-2] == 0.0
+    assert (q["k_r"], q["k_y"], q["rho"], q["torque_floor"]) == (d.k_r, d.k_y, d.rho, d.tilt_torque_floor)
+    r = native.parameters(PARAMS, dt=0.004, gains=None, allocation=AllocationConfig(), rotor_acceleration_term=False)
+    assert not r[0]["rotor_acceleration_term"]
 
 
 def test_seed_writes_the_state_layout():
@@ -115,26 +182,23 @@ def test_compiled_tick_matches_python_from_any_seed(cls, seeded):
     if hasattr(ctrl, "tightener"):
         ctrl.tightener.reset()
     reference = ctrl._indi_python(0.0, m, setpoint)
-    np.testing.assert_allclose(compiled[0], reference[0], rtol=1e-12)
+    np.testing.assert_array_equal(compiled[0], reference[0])  # the same laws in the same order: the same bits
     for key in ("thrust_cmd", "force_ext", "torque_ext"):
-        np.testing.assert_allclose(compiled[1][key], reference[1][key], rtol=1e-10, atol=1e-12, err_msg=key)
+        np.testing.assert_array_equal(compiled[1][key], reference[1][key], err_msg=key)
 
 
-def test_the_flat_layouts_have_one_source():
-    """P, S, X and Y are laid out once, in native.py: the C gets them as generated enums (a slot
-    moved in the Python list moves in the C too) and native_tick.c writes none of its own."""
-    import re
+def test_the_flat_layouts_tile_their_arrays():
+    """S, X and Y are laid out once, in laws.py, and native.py's names point into them: every
+    slot of each array is named exactly once (a slot moved or resized onto another is caught)."""
+    from controllers.indi import laws
 
-    from controllers.indi import native
+    def tiles(slots, size):
+        covered = np.zeros(size, int)
+        for where in slots:
+            covered[where] += 1
+        return np.all(covered == 1)
 
-    enums = native.c_layout()
-    for prefix, layout in native.LAYOUTS.items():
-        start = 0
-        for name, size in layout:
-            assert f"{prefix}_{name} = {start}," in enums
-            start += size
-        assert f"{prefix}_SIZE = {start} }};" in enums
-    assert (native.P_SIZE, native.S_SIZE, native.X_SIZE, native.Y_SIZE) == (61, 13, 25, 30)
-    source = native.SOURCE.read_text()
-    assert not re.search(r"\benum\s*\{\s*[PSXY]_", source), "native_tick.c declares a layout of its own"
-    assert native.offsets(native.S_LAYOUT)["CMD"] == native.S_CMD == slice(9, 13)
+    assert tiles(native.X.values(), laws.X_SIZE)
+    assert tiles(native.Y.values(), laws.Y_SIZE)
+    assert tiles([native.S_HAVE_W, native.S_W, native.S_HAVE_G, native.S_G, native.S_CMD], laws.S_SIZE)
+    assert (laws.S_SIZE, laws.X_SIZE, laws.Y_SIZE) == (13, 25, 30)

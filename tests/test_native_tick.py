@@ -1,17 +1,14 @@
-"""The compiled INDI tick (controllers/indi/native_tick.c) against the Python reference.
+"""The fused INDI tick (controllers.indi.laws.indi_tick) against the API path (the same laws one
+by one, through controllers.indi's classes, the allocator and the residues).
 
-Recorded inputs: a closed-loop RACE1 flight (MuJoCo plant, drag, sensors) runs on the Python
-path; at every INDI sample the compiled tick is seeded with the Python objects' state and given
-the same filtered signals and NMPC setpoint, and its outputs are compared with the Python ones.
+Recorded inputs: a closed-loop RACE1 flight (MuJoCo plant, drag, sensors) runs on the API path;
+at every INDI sample the fused tick is seeded with the API objects' state and given the same
+filtered signals and NMPC setpoint, and its outputs are compared with the API path's.
 
-Tolerance: rotor commands, thrusts and wrench to 1e-12 relative (max over the flight), the
-disturbance estimates and residues to 1e-12 of their scale plus 1e-12 absolute. They differ only
-in rounding: numpy's small matrix-vector products run through BLAS kernels whose summation order
-is not the C loops', and the diagonal solves may multiply by a reciprocal; nothing else differs
-(same formulas, the same order of operations, no fused multiply-adds). In closed loop these
-rounding differences grow to ~1e-8 relative in the logged residues and ~1e-11 in RACE1's average
-position error (0.1816745808551777 vs ...591319 tightly coupled; docs/FINDINGS.md#f-speed).
-"""
+Tolerance: none. Both compose the same law functions (controllers/indi/laws.py, their one
+source) in the same order, so every output is equal to the bit; a composition that drifts (a law
+skipped, reordered, fed the wrong state) fails here. (Until issue 22 the tick was a C twin of
+Python laws and agreed to 1e-12.)"""
 
 from __future__ import annotations
 
@@ -27,9 +24,7 @@ from testbed.core import Measurement, TestbedError
 from testbed.harness.runner import run_scenario
 from testbed.harness.scenarios import get_scenario
 
-pytestmark = pytest.mark.skipif(native._library() is None, reason="no C compiler: the Python path runs")
-
-REL = 1e-12
+REL = 0.0  # the same laws in the same order: equal bits
 
 
 def _close(a, b, *, scale=None) -> float:
@@ -103,7 +98,7 @@ def test_compiled_tick_matches_the_python_reference_on_a_recorded_flight(cls):
     assert result.status.name == "FINISHED"
     assert len(samples) == 751 and all(samples)
     assert set(worst) >= {"omega", "thrust_cmd", "force_ext", "torque_ext"}
-    assert all(w < REL for w in worst.values()), worst
+    assert all(w <= REL for w in worst.values()), worst
 
 
 def _random_sample(rng):
@@ -153,7 +148,7 @@ def test_compiled_tick_matches_on_random_states_with_saturation_and_flips(cls):
         _compare(worst, compiled, reference)
         triggered += reference[1].get("tilt_triggered", 0.0) > 0
     assert {native.OK, native.SATURATED} <= set(codes)
-    assert all(w < 1e-10 for w in worst.values()), worst
+    assert all(w <= REL for w in worst.values()), worst
     if cls is TightlyCoupledController:
         assert triggered >= 5
 

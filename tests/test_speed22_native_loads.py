@@ -110,12 +110,6 @@ def test_sensor_filter_falls_back_to_scipy(monkeypatch: pytest.MonkeyPatch, corr
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
 
 
-def test_indi_tick_falls_back_to_python(monkeypatch: pytest.MonkeyPatch, corrupt_so: Path):
-    from controllers.indi import native
-
-    assert _with_corrupt_library(monkeypatch, native, native._library, corrupt_so) is None
-
-
 def test_force_model_falls_back_to_python(monkeypatch: pytest.MonkeyPatch, corrupt_so: Path):
     from testbed.harness.plants import quadrotor_native
 

@@ -17,6 +17,9 @@ Law (55)/(4.22), with ``α_y`` the shortest yaw angle (this folds ``sign(q_e0)``
 scaled by ``|τ_ext| / |τ_tilt|`` whenever ``|τ_tilt| ≥ |τ_ext|`` (optionally never below a
 torque floor), and they are switched off when the reduced error exceeds 90 deg (the caller
 then takes the thrust from T_NMPC).
+
+The laws are :mod:`controllers.indi.laws` (their one source, what the flights' compiled tick
+runs); these functions check their inputs and wrap the results.
 """
 
 from __future__ import annotations
@@ -25,10 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.indi import laws
 from testbed.core import TestbedError
-from testbed.core.rotations import quat_conjugate, quat_multiply, quat_to_matrix, wrap_angle
-
-_SINGULAR = 1e-9  # below this sqrt(q0² + q3²) the tilt is 180 deg and its axis is free
 
 
 @dataclass(frozen=True)
@@ -79,62 +80,53 @@ class TiltPrioritizedResult:
     errors: AttitudeErrorParts
 
 
-def _unit(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, dtype=float).reshape(4)
-    norm = np.linalg.norm(q)
-    if not np.isfinite(norm) or norm < 1e-12:
+def _checked(q: np.ndarray) -> np.ndarray:
+    """``q`` (4,) as float64, refused where it has no direction (the laws normalise it)."""
+    q = np.ascontiguousarray(q, dtype=float).reshape(4)
+    if not np.isfinite(laws.unit_quaternion(q)[0]):
         raise TestbedError(f"attitude control got an invalid quaternion {q}")
-    return q / norm
+    return q
+
+
+def _diagonal(inertia: np.ndarray) -> np.ndarray:
+    """The principal moments (3,) [kg m²] of a diagonal inertia (3, 3): what the laws take."""
+    inertia = np.asarray(inertia, dtype=float)
+    diagonal = np.ascontiguousarray(np.diag(inertia))
+    if np.any(inertia != np.diag(diagonal)):
+        raise TestbedError(f"the INDI laws take the inertia in principal axes (diagonal), got {inertia.tolist()}")
+    return diagonal
+
+
+def _vector3(v) -> np.ndarray:
+    return np.ascontiguousarray(v, dtype=float).reshape(3)
 
 
 def attitude_error(*, q_cmd: np.ndarray, q_meas: np.ndarray) -> np.ndarray:
     """Body-frame error ``q_e = q_f⁻¹ ⊗ q_c`` (4,), so that ``R(q_c) = R(q_f) R(q_e)``."""
-    return quat_multiply(quat_conjugate(_unit(q_meas)), _unit(q_cmd))
+    return laws.attitude_error(_checked(q_cmd), _checked(q_meas))
 
 
 def decompose_attitude_error(q_e: np.ndarray) -> AttitudeErrorParts:
     """(4.19)-(4.21) of a unit error quaternion (either sign). At a 180-degree tilt
     (``q0 = q3 = 0``) the tilt axis is the error's own (x, y) axis and the yaw is zero."""
-    q0, q1, q2, q3 = _unit(q_e)
-    n = np.hypot(q0, q3)
-    if n < _SINGULAR:
-        axis = np.array([q1, q2]) / np.hypot(q1, q2)
-        reduced = np.array([0.0, axis[0], axis[1], 0.0])
-        yaw = np.array([1.0, 0.0, 0.0, 0.0])
-    else:
-        reduced = np.array([n * n, q0 * q1 - q2 * q3, q0 * q2 + q1 * q3, 0.0]) / n
-        yaw = np.array([q0, 0.0, 0.0, q3]) / n
-    tilt_angle = 2.0 * float(np.arctan2(np.hypot(reduced[1], reduced[2]), reduced[0]))
-    yaw_angle = float(wrap_angle(2.0 * np.arctan2(yaw[3], yaw[0])))
-    return AttitudeErrorParts(reduced=reduced, yaw=yaw, tilt_angle=tilt_angle, yaw_angle=yaw_angle)
+    reduced, yaw, tilt_angle, yaw_angle = laws.decompose_attitude_error(_checked(q_e))
+    return AttitudeErrorParts(reduced=reduced, yaw=yaw, tilt_angle=float(tilt_angle), yaw_angle=float(yaw_angle))
 
 
 def shortest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Unit quaternion of the smallest rotation taking unit vector ``a`` to ``b`` (both (3,))."""
-    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
-    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
-    cos = float(a @ b)
-    if cos < -1.0 + 1e-12:  # antiparallel: any perpendicular axis
-        perp = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(perp) < 1e-6:
-            perp = np.cross(a, [0.0, 1.0, 0.0])
-        return np.concatenate([[0.0], perp / np.linalg.norm(perp)])
-    q = np.concatenate([[1.0 + cos], np.cross(a, b)])
-    return q / np.linalg.norm(q)
+    return laws.shortest_rotation(_vector3(a), _vector3(b))
 
 
 def commanded_attitude(*, thrust_direction: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """q_c of (52): body z along ``thrust_direction`` (3,) inertial, reached from the
     attitude ``heading`` (4,) (e.g. the NMPC's) by the smallest tilt, so q_c keeps its yaw."""
-    q_h = _unit(heading)
-    z_h = quat_to_matrix(q_h)[:, 2]
-    return quat_multiply(shortest_rotation(z_h, thrust_direction), q_h)
+    return laws.commanded_attitude(_vector3(thrust_direction), _checked(heading))
 
 
 def desired_rate_acceleration(*, inertia: np.ndarray, torque_nmpc: np.ndarray, rate: np.ndarray) -> np.ndarray:
     """(51) ``Ω̇_d = I_v⁻¹ (τ_NMPC - Ω_f × I_v Ω_f)``, (3,) [rad/s²]."""
-    rate = np.asarray(rate, dtype=float)
-    return np.linalg.solve(inertia, np.asarray(torque_nmpc) - np.cross(rate, inertia @ rate))
+    return laws.desired_rate_acceleration(_diagonal(inertia), _vector3(torque_nmpc), _vector3(rate))
 
 
 def tilt_prioritized_acceleration(
@@ -152,29 +144,16 @@ def tilt_prioritized_acceleration(
     ``q_cmd`` q_c, ``q_meas`` q_f (4,); ``rate_error`` Ω_e = Ω_ref - Ω_f (3,) [rad/s];
     ``rate_dot_ff`` Ω̇_d (3,) [rad/s²] from (51); ``torque_ext`` τ_ext (3,) [N m] from (48)."""
     errors = decompose_attitude_error(attitude_error(q_cmd=q_cmd, q_meas=q_meas))
-    triggered = errors.tilt_angle > gains.flip_trigger_angle
-    if triggered:
-        tilt_accel = np.zeros(3)
-    else:
-        yaw_term = 2.0 * gains.k_y * np.sin(gains.rho * errors.yaw_angle / 2.0)
-        tilt_accel = (
-            2.0 * gains.k_r * errors.reduced[1:4]
-            + np.array([0.0, 0.0, yaw_term])
-            + np.asarray(gains.k_omega) * np.asarray(rate_error, dtype=float)
-        )
-    tilt_torque = inertia @ tilt_accel
-    scale = 1.0
-    tilt_norm = float(np.linalg.norm(tilt_torque))
-    if gains.normalise_to_disturbance and tilt_norm > 0.0:
-        cap = max(float(np.linalg.norm(torque_ext)), gains.tilt_torque_floor)
-        if tilt_norm >= cap:
-            scale = cap / tilt_norm
-    tilt_accel = scale * tilt_accel
+    rate_dot_cmd, tilt_accel, tilt_torque, scale, triggered = laws.tilt_prioritized_acceleration(
+        gains.k_r, gains.k_y, gains.rho, np.asarray(gains.k_omega, dtype=float), gains.normalise_to_disturbance,
+        gains.tilt_torque_floor, gains.flip_trigger_angle, _diagonal(inertia), errors.reduced, errors.tilt_angle,
+        errors.yaw_angle, _vector3(rate_error), _vector3(rate_dot_ff), _vector3(torque_ext),
+    )  # fmt: skip
     return TiltPrioritizedResult(
-        rate_dot_cmd=tilt_accel + np.asarray(rate_dot_ff, dtype=float),
+        rate_dot_cmd=rate_dot_cmd,
         tilt_accel=tilt_accel,
-        tilt_torque=scale * tilt_torque,
-        gain_scale=scale,
+        tilt_torque=tilt_torque,
+        gain_scale=float(scale),
         triggered=bool(triggered),
         errors=errors,
     )
@@ -184,4 +163,4 @@ def torque_command(
     *, inertia: np.ndarray, rate_dot_cmd: np.ndarray, rate_dot: np.ndarray, rotor_torque: np.ndarray
 ) -> np.ndarray:
     """(53) ``τ_c = τ_f + I_v (Ω̇_c - Ω̇_f)``, (3,) [N m]; ``rotor_torque`` τ_f from (49)."""
-    return np.asarray(rotor_torque) + inertia @ (np.asarray(rate_dot_cmd) - np.asarray(rate_dot))
+    return laws.torque_command(_diagonal(inertia), _vector3(rate_dot_cmd), _vector3(rate_dot), _vector3(rotor_torque))

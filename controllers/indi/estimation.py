@@ -6,7 +6,9 @@ force is what an accelerometer at the centre of mass reads, ``f_B = R^T (v̇ - g
 (``+9.81 z`` at hover).
 
 The finite differences of (49) (rotor speed) and of the gyro keep their previous sample in
-small :class:`FiniteDifference` objects with ``reset()``.
+small :class:`FiniteDifference` objects with ``reset()``. The laws themselves are
+:mod:`controllers.indi.laws` (their one source, what the flights' compiled tick runs); this
+module gives them the project's parameter objects and dataclasses.
 """
 
 from __future__ import annotations
@@ -15,11 +17,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.indi import laws
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import GRAVITY, QuadrotorParams
-from testbed.core.rotations import quat_to_matrix
 
 GRAVITY_VECTOR = np.array([0.0, 0.0, -GRAVITY])  # m/s^2, inertial
+
+
+def _vector(value, size: int) -> np.ndarray:
+    """``value`` as a contiguous float64 array (size,), what the laws take."""
+    return np.ascontiguousarray(value, dtype=float).reshape(size)
+
+
+def _rotation(quat) -> np.ndarray:
+    """R(q) (3, 3) of a quaternion (4,) as given (the callers pass unit ones)."""
+    return laws.rotation_matrix(_vector(quat, 4))
 
 
 @dataclass(frozen=True)
@@ -74,7 +86,9 @@ class FiniteDifference:
     def update(self, value: np.ndarray) -> np.ndarray:
         """Store ``value`` (size,) and return its derivative estimate (size,) [unit/s]."""
         value = np.array(value, dtype=float).reshape(self.size)
-        derivative = np.zeros(self.size) if self._previous is None else (value - self._previous) / self.dt
+        derivative = (
+            np.zeros(self.size) if self._previous is None else laws.backward_difference(value, self._previous, self.dt)
+        )
         self._previous = value
         return derivative
 
@@ -92,6 +106,8 @@ class RotorWrenchEstimator:
     """(49) ``[T_f; τ_f] = G1 c_t ω_f∘² + G2 Δt⁻¹ (ω_{f,k} - ω_{f,k-1})``."""
 
     def __init__(self, params: QuadrotorParams, *, dt: float, rotor_acceleration_term: bool = True) -> None:
+        if np.any(params.G2[:3]):
+            raise TestbedError("RotorWrenchEstimator: G2 must act on the yaw row only (rows 0-2 zero), as (39) has it")
         self.params = params
         self.rotor_acceleration_term = rotor_acceleration_term
         self._diff = FiniteDifference(dt=dt, size=4)
@@ -108,9 +124,8 @@ class RotorWrenchEstimator:
         """``rotor_speed``: filtered ω_f (4,) [rad/s]."""
         omega = np.asarray(rotor_speed, dtype=float).reshape(4)
         omega_dot = self._diff.update(omega)
-        wrench = self.params.G1 @ (self.params.thrust_coeff * omega**2)
-        if self.rotor_acceleration_term:
-            wrench = wrench + self.params.G2 @ omega_dot
+        p = self.params
+        wrench = laws.rotor_wrench(p.G1, p.G2[3], p.thrust_coeff, omega, omega_dot, self.rotor_acceleration_term)
         return RotorWrench(thrust=float(wrench[0]), torque=wrench[1:4].copy())
 
 
@@ -126,7 +141,7 @@ class DisturbanceEstimate:
 
 def specific_force_to_acceleration(*, specific_force: np.ndarray, quat: np.ndarray) -> np.ndarray:
     """``v̇ = R f_B + g``, (3,) [m/s²] inertial."""
-    return quat_to_matrix(np.asarray(quat, dtype=float)) @ np.asarray(specific_force) + GRAVITY_VECTOR
+    return laws.specific_force_to_acceleration(_rotation(quat), _vector(specific_force, 3))
 
 
 def force_disturbance(
@@ -135,17 +150,16 @@ def force_disturbance(
     """(47) ``T_ext = m (v̇_f - g) - T_f z_B(q_f)``, (3,) [N] inertial.
 
     ``m (v̇_f - g) = m R(q_f) f_B``, so the specific force enters directly."""
-    R = quat_to_matrix(np.asarray(quat, dtype=float))
-    return params.mass * (R @ np.asarray(specific_force, dtype=float)) - rotor_thrust * R[:, 2]
+    return laws.force_disturbance(params.mass, _rotation(quat), _vector(specific_force, 3), float(rotor_thrust))
 
 
 def torque_disturbance(
     *, params: QuadrotorParams, rate: np.ndarray, rate_dot: np.ndarray, rotor_torque: np.ndarray
 ) -> np.ndarray:
     """(48) ``τ_ext = I_v Ω̇_f - τ_f + Ω_f × I_v Ω_f``, (3,) [N m] body frame."""
-    inertia = params.inertia_matrix
-    rate = np.asarray(rate, dtype=float)
-    return inertia @ np.asarray(rate_dot, dtype=float) - np.asarray(rotor_torque) + np.cross(rate, inertia @ rate)
+    return laws.torque_disturbance(
+        _vector(params.inertia, 3), _vector(rate, 3), _vector(rate_dot, 3), _vector(rotor_torque, 3)
+    )
 
 
 def estimate_disturbance(

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.indi import laws
 from controllers.indi.attitude import (
     TiltPrioritizedGains,
     TiltPrioritizedResult,
@@ -50,7 +51,7 @@ class NmpcSetpoint:
         thrusts = np.asarray(self.thrusts, dtype=float).reshape(4)
         if not np.all(np.isfinite(thrusts)):
             raise TestbedError(f"INDI got non-finite NMPC thrusts u_0 = {thrusts}")
-        w = params.G1 @ thrusts
+        w = laws.matvec4(params.G1, np.ascontiguousarray(thrusts))
         return float(w[0]), w[1:4]
 
 

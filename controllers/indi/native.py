@@ -1,118 +1,69 @@
-"""The INDI tick compiled: one C call per INDI sample (``native_tick.c`` beside this file).
+"""The INDI tick the flights run: :func:`controllers.indi.laws.indi_tick`, one compiled call
+per INDI sample, with its parameters, state and outputs.
 
-What one call does, in the order of the Python reference: the filtered-signal checks, the (49)
-finite differences and rotor wrench, the disturbance estimates (47)-(48), the NMPC wrench
-``G1 u_0``, then either the tightly coupled laws (50)-(55) (thrust vector, commanded attitude,
-tilt-prioritised attitude INDI with the §4.4.1 normalisation and trigger) or the loosely coupled
-attitude-only INDI, the torque (53), the allocation (56) on its exact path (Brent's method on
-the monotone yaw row, as :class:`controllers.allocation.RotorAllocator`) and the residues
-(41)-(42). The Python implementation (:mod:`controllers.indi`, :mod:`controllers.allocation`,
-:mod:`controllers.tightening`) stays the readable reference and runs whenever the compiled
-path cannot: no C compiler, ``TESTBED_NATIVE_TICK=0``, an invalid input (the Python path then
-raises or holds exactly as it always did), and the allocation's saturated path (Gauss-Newton
-with bounded least squares, rare, done by the Python allocator on the compiled INDI's wrench).
+The tick is made of the same law functions the readable API calls (:mod:`controllers.indi.laws`
+is their one source, compiled by numba). The cascade runs the API path instead (the laws one by
+one, with their dataclasses and error messages) where the tick cannot: ``TESTBED_NATIVE_TICK=0``,
+an invalid input (the API path then raises or holds exactly as it always did), and the
+allocation's saturated path (Gauss-Newton with bounded least squares, rare, done by
+:class:`controllers.allocation.RotorAllocator` on the tick's wrench).
 
-Why C through ctypes (measured, docs/FINDINGS.md#f-speed): the Python tick costs ~0.5 ms, the
-compiled one ~3 µs plus ~2 µs of ctypes call; casadi code generation cannot express the root
-finder and the branches without changing them; numba would be a new 50 MB dependency with a
-compile at every fresh start. The library is built once with the system compiler and cached
-(:func:`controllers.nmpc.codegen.build_library`).
+Measured (docs/FINDINGS.md#f-speed): the API path costs ~0.5 ms a sample, the fused tick ~3 µs
+plus ~1 µs to call it from Python.
 """
 
 from __future__ import annotations
 
-import ctypes
-import logging
 import os
-from functools import cache
-from pathlib import Path
 
 import numpy as np
 
 from controllers.allocation import AllocationConfig
+from controllers.indi import laws
 from controllers.indi.attitude import TiltPrioritizedGains
-from controllers.nmpc.codegen import build_library, load_library
+from testbed.core import cbuild, jit
 from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
 
-log = logging.getLogger(__name__)
+OK, SATURATED, INVALID = laws.TICK_OK, laws.TICK_SATURATED, laws.TICK_INVALID
+S_SIZE, X_SIZE, Y_SIZE = laws.S_SIZE, laws.X_SIZE, laws.Y_SIZE
+S_HAVE_W, S_HAVE_G = laws.S_HAVE_W, laws.S_HAVE_G
+S_W, S_G, S_CMD = slice(laws.S_W, laws.S_W + 4), slice(laws.S_G, laws.S_G + 3), slice(laws.S_CMD, laws.S_CMD + 4)
+X = {
+    name: slice(start, start + size)
+    for name, start, size in (
+        ("SF", laws.X_SF, 3), ("RATE", laws.X_RATE, 3), ("ROTOR", laws.X_ROTOR, 4), ("QUAT", laws.X_QUAT, 4),
+        ("U0", laws.X_U0, 4), ("SPRATE", laws.X_SPRATE, 3), ("SPQUAT", laws.X_SPQUAT, 4),
+    )
+}  # fmt: skip
+Y = {
+    "thrust": laws.Y_THRUST, "torque": slice(laws.Y_TORQUE, laws.Y_TORQUE + 3), "thrust_nmpc": laws.Y_THRUST_NMPC,
+    "torque_nmpc": slice(laws.Y_TORQUE_NMPC, laws.Y_TORQUE_NMPC + 3),
+    "force_ext": slice(laws.Y_FORCE_EXT, laws.Y_FORCE_EXT + 3),
+    "torque_ext": slice(laws.Y_TORQUE_EXT, laws.Y_TORQUE_EXT + 3), "triggered": laws.Y_TRIGGERED,
+    "omega": slice(laws.Y_OMEGA, laws.Y_OMEGA + 4), "thrusts": slice(laws.Y_THRUSTS, laws.Y_THRUSTS + 4),
+    "wrench": slice(laws.Y_WRENCH, laws.Y_WRENCH + 4), "tau_res": laws.Y_TAU_RES, "u_res": laws.Y_U_RES,
+    "iter": laws.Y_ITER,
+}  # fmt: skip  # output layout, by name
 
-SOURCE = Path(__file__).with_name("native_tick.c")
-FLAGS = ("-ffp-contract=off",)  # no fused multiply-adds: the reference's rounding, operation by operation
-OK, SATURATED, INVALID = 0, 1, -1  # native_tick.c's TICK_OK, TICK_SATURATED, TICK_INVALID
-
-# The four flat arrays the tick reads and writes, (name, length) in order: the one source of their
-# layouts. native_tick.c is built with these as C enums (P_MASS, ..., P_SIZE; see c_layout), and
-# the slices below come from the same lists, so the two sides cannot drift apart.
-P_LAYOUT = (
-    ("MASS", 1), ("CT", 1), ("I0", 1), ("I1", 1), ("I2", 1), ("DT", 1),
-    ("G1", 16),  # row-major
-    ("G2Z", 4),  # row 3 of G2 (rows 0-2 are zero)
-    ("KZ", 4),  # row 3 of K = G2 / dt of the allocation (0 if the G2 term is off)
-    ("G1INV", 12),  # G1^-1[:, :3], row-major (4 x 3)
-    ("SPIN", 4), ("UMIN", 1), ("UMAX", 1), ("WLO", 1), ("WHI", 1),
-    ("KR", 1), ("KY", 1), ("RHO", 1), ("KW", 3), ("NORMALISE", 1), ("TFLOOR", 1), ("FLIP", 1),
-    ("ROTOR_ACC", 1),  # estimation's G2 term on/off
-    ("TILT_LAW", 1),  # 1: tightly coupled (tilt-prioritised), 0: attitude-only INDI
+PARAMETERS = np.dtype(
+    [
+        ("mass", "f8"), ("thrust_coeff", "f8"), ("inertia", "f8", (3,)), ("dt", "f8"),  # kg, N s², kg m², s
+        ("G1", "f8", (4, 4)), ("G2z", "f8", (4,)), ("rotor_acceleration_term", "?"),  # (49)
+        ("K_yaw", "f8", (4,)), ("G1_inv3", "f8", (4, 3)), ("spin", "f8", (4,)),  # (56)
+        ("u_min", "f8"), ("u_max", "f8"), ("w_min", "f8"), ("w_max", "f8"),  # N, rad/s
+        ("tilt_law", "?"),  # True: tightly coupled (50)-(55); False: attitude-only INDI (51)
+        ("k_r", "f8"), ("k_y", "f8"), ("rho", "f8"), ("k_omega", "f8", (3,)),  # (55)
+        ("normalise", "?"), ("torque_floor", "f8"), ("flip_angle", "f8"),  # §4.4.1
+    ]
 )  # fmt: skip
-S_LAYOUT = (("HAVE_W", 1), ("W", 4), ("HAVE_G", 1), ("G", 3), ("CMD", 4))  # ω_prev, Ω_prev, ω_c,prev
-X_LAYOUT = (("SF", 3), ("RATE", 3), ("ROTOR", 4), ("QUAT", 4), ("U0", 4), ("SPRATE", 3), ("SPQUAT", 4))
-Y_LAYOUT = (
-    ("THRUST", 1), ("TORQUE", 3), ("THRUST_NMPC", 1), ("TORQUE_NMPC", 3), ("FORCE_EXT", 3), ("TORQUE_EXT", 3),
-    ("TRIGGERED", 1), ("OMEGA", 4), ("THRUSTS", 4), ("WRENCH", 4), ("TAU_RES", 1), ("U_RES", 1), ("ITER", 1),
-)  # fmt: skip
-LAYOUTS = {"P": P_LAYOUT, "S": S_LAYOUT, "X": X_LAYOUT, "Y": Y_LAYOUT}
-
-
-def offsets(layout: tuple[tuple[str, int], ...]) -> dict[str, int | slice]:
-    """name -> index (length 1) or slice into the flat array of ``layout``."""
-    out: dict[str, int | slice] = {}
-    start = 0
-    for name, size in layout:
-        out[name] = start if size == 1 else slice(start, start + size)
-        start += size
-    return out
-
-
-def c_layout() -> str:
-    """The C enums of :data:`LAYOUTS` (``P_MASS = 0, ..., P_SIZE = 61``), prepended to native_tick.c."""
-    lines = []
-    for prefix, layout in LAYOUTS.items():
-        entries, start = [], 0
-        for name, size in layout:
-            entries.append(f"{prefix}_{name} = {start}")
-            start += size
-        lines.append(f"enum {{ {', '.join(entries)}, {prefix}_SIZE = {start} }};")
-    return "/* generated by controllers/indi/native.py (c_layout) */\n" + "\n".join(lines) + "\n"
-
-
-P_SIZE, S_SIZE, X_SIZE, Y_SIZE = (sum(size for _, size in layout) for layout in LAYOUTS.values())
-_S = offsets(S_LAYOUT)
-S_HAVE_W, S_W, S_HAVE_G, S_G, S_CMD = (_S[k] for k in ("HAVE_W", "W", "HAVE_G", "G", "CMD"))
-X = offsets(X_LAYOUT)
-Y = {name.lower(): where for name, where in offsets(Y_LAYOUT).items()}  # output layout, by name
 
 
 def enabled() -> bool:
-    """False where ``TESTBED_NATIVE_TICK=0`` asks for the Python reference path."""
+    """False where ``TESTBED_NATIVE_TICK=0`` asks for the API path (the laws one by one)."""
     return os.environ.get("TESTBED_NATIVE_TICK", "1") != "0"
 
 
-@cache
-def _library() -> ctypes.CDLL | None:
-    path = build_library("indi_tick", c_layout() + SOURCE.read_text(), extra_flags=FLAGS)
-    lib = load_library(path, "indi_tick", "indi_tick_sizes")
-    if lib is None:
-        return None
-    lib.indi_tick.restype = ctypes.c_int
-    lib.indi_tick.argtypes = [ctypes.c_void_p] * 4
-    sizes = (ctypes.c_int * 4)()
-    lib.indi_tick_sizes(sizes)
-    if tuple(sizes) != (P_SIZE, S_SIZE, X_SIZE, Y_SIZE):
-        raise AssertionError(f"native_tick.c layout {tuple(sizes)} does not match native.py")
-    return lib
-
-
-def parameter_vector(
+def parameters(
     params: QuadrotorParams,
     *,
     dt: float,
@@ -120,63 +71,60 @@ def parameter_vector(
     allocation: AllocationConfig,
     rotor_acceleration_term: bool = True,
 ) -> np.ndarray:
-    """The flat parameter vector P of ``native_tick.c``; ``gains`` None: attitude-only INDI."""
+    """The tick's parameter record (shape (1,), dtype :data:`PARAMETERS`); ``gains`` None:
+    attitude-only INDI."""
     g = gains or TiltPrioritizedGains()
-    k_alloc = params.G2[3] / allocation.dt if allocation.rotor_acceleration_term else np.zeros(4)
     values = {
-        "MASS": params.mass,
-        "CT": params.thrust_coeff,
-        "I0": params.inertia[0],
-        "I1": params.inertia[1],
-        "I2": params.inertia[2],
-        "DT": dt,
-        "G1": params.G1.ravel(),
-        "G2Z": params.G2[3],
-        "KZ": k_alloc,
-        "G1INV": np.linalg.inv(params.G1)[:, :3].ravel(),
-        "SPIN": ROTOR_SPIN_SIGNS,
-        "UMIN": params.thrust_min,
-        "UMAX": params.thrust_max,
-        "WLO": params.rotor_speed_min,
-        "WHI": params.rotor_speed_max,
-        "KR": g.k_r,
-        "KY": g.k_y,
-        "RHO": g.rho,
-        "KW": g.k_omega,
-        "NORMALISE": float(g.normalise_to_disturbance),
-        "TFLOOR": g.tilt_torque_floor,
-        "FLIP": g.flip_trigger_angle,
-        "ROTOR_ACC": float(rotor_acceleration_term),
-        "TILT_LAW": float(gains is not None),
+        "mass": params.mass,
+        "thrust_coeff": params.thrust_coeff,
+        "inertia": params.inertia,
+        "dt": dt,
+        "G1": params.G1,
+        "G2z": params.G2[3],
+        "rotor_acceleration_term": rotor_acceleration_term,
+        "K_yaw": params.G2[3] / allocation.dt if allocation.rotor_acceleration_term else np.zeros(4),
+        "G1_inv3": np.linalg.inv(params.G1)[:, :3],
+        "spin": ROTOR_SPIN_SIGNS,
+        "u_min": params.thrust_min,
+        "u_max": params.thrust_max,
+        "w_min": params.rotor_speed_min,
+        "w_max": params.rotor_speed_max,
+        "tilt_law": gains is not None,
+        "k_r": g.k_r,
+        "k_y": g.k_y,
+        "rho": g.rho,
+        "k_omega": g.k_omega,
+        "normalise": g.normalise_to_disturbance,
+        "torque_floor": g.tilt_torque_floor,
+        "flip_angle": g.flip_trigger_angle,
     }
-    p = np.zeros(P_SIZE)
-    for name, where in offsets(P_LAYOUT).items():  # by name: a value in the wrong slot cannot happen
-        p[where] = values.pop(name)
-    assert not values, f"values with no slot in P_LAYOUT: {sorted(values)}"
-    return np.ascontiguousarray(p, dtype=float)
+    record = np.zeros(1, dtype=PARAMETERS)
+    for name in PARAMETERS.names:  # by name: every field filled, none unknown
+        record[name] = values.pop(name)
+    assert not values, f"values with no field in PARAMETERS: {sorted(values)}"
+    return record
 
 
 class NativeTick:
-    """The compiled INDI tick of one controller; its state (previous filtered rotor speeds and
-    gyro, previous rotor command) lives in :attr:`state`."""
+    """The fused INDI tick of one controller; its state (previous filtered rotor speeds and gyro,
+    previous rotor command) lives in :attr:`state` (layout ``laws.S_*``)."""
 
-    def __init__(self, lib: ctypes.CDLL, parameters: np.ndarray) -> None:
-        self._fn = lib.indi_tick
+    def __init__(self, parameters: np.ndarray) -> None:
+        self._fn = laws.indi_tick
         self.parameters = parameters
         self.state = np.zeros(S_SIZE)
         self.inputs = np.zeros(X_SIZE)
         self.outputs = np.zeros(Y_SIZE)
-        self._ptrs = [a.ctypes.data for a in (self.parameters, self.state, self.inputs, self.outputs)]
         self.step_code = OK  # the last step's return code
 
     @classmethod
     def build(cls, params: QuadrotorParams, **kwargs) -> NativeTick | None:
-        """The compiled tick for these parameters, or None (Python path) where it is disabled
-        or cannot be built. ``kwargs``: as :func:`parameter_vector`."""
+        """The tick for these parameters, or None (the API path) where it is switched off.
+        ``kwargs``: as :func:`parameters`."""
         if not enabled():
             return None
-        lib = _library()
-        return None if lib is None else cls(lib, parameter_vector(params, **kwargs))
+        cbuild.record("indi_tick", jit.path())  # provenance: numba <version>, or why interpreted
+        return cls(parameters(params, **kwargs))
 
     def seed(self, *, rotor_speed, rate, omega_prev) -> None:
         """The finite differences' previous samples (None: none) and the previous command."""
@@ -198,5 +146,5 @@ class NativeTick:
         x[X["U0"]] = thrusts
         x[X["SPRATE"]] = setpoint_rate
         x[X["SPQUAT"]] = setpoint_quat
-        self.step_code = self._fn(*self._ptrs)
+        self.step_code = self._fn(self.parameters, self.state, x, self.outputs)
         return self.step_code

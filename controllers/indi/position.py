@@ -2,7 +2,8 @@
 
 Substituting (47) into (52) gives the compact form the code checks against:
 ``T_c z_B(q_c) = m (v̇_d - v̇_f) + T_f z_B(q_f) = T_NMPC z_B(q_f) - T_ext``: the NMPC's
-thrust along the current body axis, minus the estimated external force.
+thrust along the current body axis, minus the estimated external force. The laws are
+:mod:`controllers.indi.laws` (their one source).
 """
 
 from __future__ import annotations
@@ -11,11 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.indi.estimation import GRAVITY_VECTOR, specific_force_to_acceleration
+from controllers.indi import laws
+from controllers.indi.estimation import _rotation, _vector
 from testbed.core.quadrotor_params import QuadrotorParams
-from testbed.core.rotations import quat_to_matrix
-
-_MIN_THRUST_NORM = 1e-9  # N: below this the thrust direction is undefined
 
 
 @dataclass(frozen=True)
@@ -30,8 +29,7 @@ class ThrustCommand:
 
 def desired_acceleration(*, params: QuadrotorParams, thrust_nmpc: float, quat: np.ndarray) -> np.ndarray:
     """(50) ``v̇_d = T_NMPC z_B(q_f) / m + g``, (3,) [m/s²] inertial."""
-    z_body = quat_to_matrix(np.asarray(quat, dtype=float))[:, 2]
-    return thrust_nmpc * z_body / params.mass + GRAVITY_VECTOR
+    return laws.desired_acceleration(params.mass, float(thrust_nmpc), _rotation(quat))
 
 
 def thrust_vector_command(
@@ -42,10 +40,7 @@ def thrust_vector_command(
     ``thrust_nmpc`` [N]: collective thrust of the NMPC's first input u_0; ``quat``: q_f;
     ``specific_force``: filtered accelerometer f_B (3,) [m/s²]; ``rotor_thrust``: T_f [N]
     from (49)."""
-    z_body = quat_to_matrix(np.asarray(quat, dtype=float))[:, 2]
-    v_dot_d = desired_acceleration(params=params, thrust_nmpc=thrust_nmpc, quat=quat)
-    v_dot_f = specific_force_to_acceleration(specific_force=specific_force, quat=quat)
-    vector = params.mass * (v_dot_d - v_dot_f) + rotor_thrust * z_body
-    magnitude = float(np.linalg.norm(vector))
-    direction = vector / magnitude if magnitude > _MIN_THRUST_NORM else z_body
-    return ThrustCommand(vector=vector, magnitude=magnitude, direction=direction)
+    vector, magnitude, direction = laws.thrust_vector(
+        params.mass, float(thrust_nmpc), _rotation(quat), _vector(specific_force, 3), float(rotor_thrust)
+    )
+    return ThrustCommand(vector=vector, magnitude=float(magnitude), direction=direction)

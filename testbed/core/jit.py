@@ -1,0 +1,78 @@
+"""numba for laws written once in Python: :func:`compile_module` and what ran.
+
+A module of laws compiled by :func:`compile_module` is their one source: numba compiles its
+Python functions (LLVM, no C compiler needed, cached on disk beside the compiled C libraries)
+and the same functions run interpreted where numba is not installed or fails to import, where
+numba's own ``NUMBA_DISABLE_JIT=1`` switches it off (debugging), and in mutation runs. Tests
+and mutants therefore exercise the code the flights run.
+
+Why numba (docs/DEPENDENCIES.md#numba): casadi's code generation cannot express a root finder
+or the laws' branches without changing them, and a hand-written C twin of Python laws is the
+double source this module exists to remove. numba compiles plain float arithmetic without
+fused multiply-adds (no ``fastmath``), so it rounds operation by operation as the interpreter
+does: the INDI tick it compiles gives the bits of the C it replaced."""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import os
+from typing import Any
+
+from testbed.core import cbuild
+
+log = logging.getLogger(__name__)
+
+_NUMBA: Any = None  # the numba module, or False where it cannot be imported
+_WHY_NOT = ""
+
+
+def _numba():
+    """numba, imported once (with its cache beside the compiled C libraries), or None."""
+    global _NUMBA, _WHY_NOT
+    if _NUMBA is None:
+        os.environ.setdefault("NUMBA_CACHE_DIR", str(cbuild.cache_dir() / "numba"))
+        try:
+            import numba
+        except Exception as exc:  # ImportError, or a broken llvmlite: interpret instead
+            _NUMBA, _WHY_NOT = False, f"numba cannot be imported ({type(exc).__name__}: {exc})"
+            log.warning(
+                "%s: the INDI laws run interpreted, about 100x slower per sample (same results to rounding); "
+                "install it with `pip install numba` (make setup does)",
+                _WHY_NOT,
+            )
+        else:
+            _NUMBA = numba
+            if numba.config.DISABLE_JIT:
+                _WHY_NOT = "NUMBA_DISABLE_JIT=1"
+    return _NUMBA or None
+
+
+def compile_module(namespace: dict[str, Any]) -> None:
+    """Replace every function defined in the module of ``namespace`` (its ``globals()``) by
+    ``numba.njit(cache=True)`` of it, in place, so the compiled functions call one another
+    compiled. Nothing is replaced without numba, with ``NUMBA_DISABLE_JIT=1``, or in a mutation
+    run (mutmut's ``MUTANT_UNDER_TEST``: its trampolines are not numba code, and the mutants must
+    run as written). Compilation happens at each function's first call, then comes from the
+    cache. The functions are not decorated: mutation tools skip decorated functions."""
+    numba = _numba()
+    if numba is None or _WHY_NOT or "MUTANT_UNDER_TEST" in os.environ:
+        return
+    module = namespace["__name__"]
+    for name, value in list(namespace.items()):
+        if inspect.isfunction(value) and value.__module__ == module:
+            namespace[name] = numba.njit(cache=True)(value)
+
+
+def compiled() -> bool:
+    """True where :func:`compile_module` compiles (numba imported, not disabled, not a mutation run)."""
+    return _numba() is not None and not _WHY_NOT and "MUTANT_UNDER_TEST" not in os.environ
+
+
+def path() -> str:
+    """What the compiled modules' laws run on, for provenance: ``numba <version>`` or why they
+    run interpreted."""
+    numba = _numba()
+    if compiled():
+        return f"numba {numba.__version__}"
+    return f"python: {_WHY_NOT or 'a mutation run (MUTANT_UNDER_TEST)'}"
