@@ -131,3 +131,36 @@ def test_a_controller_that_fails_on_its_first_call_ends_the_run_with_a_typed_sta
     result = run_scenario(get_scenario("hover_offset").with_(duration=0.2), Broken())
     assert result.status is ExitStatus.CONTROLLER_ERROR and "broken on purpose" in result.reason
     assert result.metrics["simulated_time"] == 0.0 and len(result.series["time"]) == 0
+
+
+class _FreezeProbe:
+    """PD control that records how many objects the cyclic collector had frozen at each call."""
+
+    def __init__(self, fail_at: float | None = None):
+        self.inner, self.fail_at, self.frozen = PDPositionController(), fail_at, []
+        self.name, self.period = self.inner.name, self.inner.period
+
+    def reset(self, **kwargs):
+        self.inner.reset(**kwargs)
+
+    def compute(self, t, m, ref):
+        import gc
+
+        self.frozen.append(gc.get_freeze_count())
+        if self.fail_at is not None and t >= self.fail_at:
+            raise RuntimeError("boom")
+        return self.inner.compute(t, m, ref)
+
+
+@pytest.mark.parametrize("fail_at", [None, 0.1])
+def test_the_loop_freezes_the_set_up_for_the_collector_and_lets_go_after(fail_at):
+    """The set-up's objects are frozen while the loop runs (its collections skip them) and
+    unfrozen when it ends, finished or not, so a sweep's worker keeps nothing of earlier runs."""
+    import gc
+
+    gc.unfreeze()
+    probe = _FreezeProbe(fail_at)
+    result = _run(MujocoQuadrotor(), controller=probe, duration=0.2)
+    assert result.status is (ExitStatus.FINISHED if fail_at is None else ExitStatus.CONTROLLER_ERROR)
+    assert min(probe.frozen) > 1000  # the imported packages at least
+    assert gc.get_freeze_count() == 0

@@ -54,7 +54,8 @@ PARAMETERS = np.dtype(
         ("tilt_law", "?"),  # True: tightly coupled (50)-(55); False: attitude-only INDI (51)
         ("k_r", "f8"), ("k_y", "f8"), ("rho", "f8"), ("k_omega", "f8", (3,)),  # (55)
         ("normalise", "?"), ("torque_floor", "f8"), ("flip_angle", "f8"),  # §4.4.1
-    ]
+    ],
+    align=True,  # C-aligned fields, as numba reads them fastest
 )  # fmt: skip
 
 
@@ -116,6 +117,9 @@ class NativeTick:
         self.inputs = np.zeros(X_SIZE)
         self.outputs = np.zeros(Y_SIZE)
         self.step_code = OK  # the last step's return code
+        # compile, or load from numba's cache, now rather than in the loop's first sample
+        # (0.35-0.6 s a process; 11 s the first time on a machine): on scratch arrays, so nothing is kept
+        self._fn(parameters, np.zeros(S_SIZE), np.zeros(X_SIZE), np.zeros(Y_SIZE))
 
     @classmethod
     def build(cls, params: QuadrotorParams, **kwargs) -> NativeTick | None:

@@ -13,6 +13,7 @@ and a ``Reference`` (the wing section's reference is its rest state, an array).
 
 from __future__ import annotations
 
+import gc
 import logging
 import time as _time
 import traceback
@@ -164,6 +165,10 @@ def simulate(
     status, reason = ExitStatus.FINISHED, ""
     command: Command | None = None
     measurement: Measurement | None = None
+    # The set-up's objects (the imported packages among them: numba alone brings ~90k) are not the
+    # loop's garbage: frozen, the cyclic collector's passes in the loop skip them (one full pass
+    # over them cost 0.06 s of a 1.6 s RACE1 loop). Unfrozen at the end, so nothing is kept.
+    gc.freeze()
     wall_start = _time.perf_counter()
     controller_wall = 0.0
     bar = _progress_bar(n_steps, spec, controller) if progress else None
@@ -234,6 +239,7 @@ def simulate(
     except KeyboardInterrupt:
         status, reason = ExitStatus.INTERRUPTED, "interrupted by the user (Ctrl-C)"
     finally:
+        gc.unfreeze()
         if bar is not None:
             bar.close()
     if commands is None:
