@@ -7,8 +7,8 @@
    process), Ipopt; the wing's on its closed loop at 27 m/s (bench_wing_nmpc.py's set-up).
 2. RACE1 real-time factor per controller (nmpc, loosely coupled, tightly coupled), the median of
    three flights (their spread beside it), each in a fresh process: loop only (the loop's own wall
-   clock) and whole process (start-up, imports, build, run, metrics), for the compiled INDI tick
-   and (tightly coupled) the Python reference tick.
+   clock) and whole process (start-up, imports, build, run, metrics), for the fused INDI tick
+   and (tightly coupled) the API path's (the same laws one by one, ``TESTBED_NATIVE_TICK=0``).
 3. The quadrotor plant step with sensors, drag and the slung-load cable (the loop's per-step
    work: sensor tick, mj_step with the passive callback, exit checks, cable log) against a truly
    bare mj_step of the same model (fresh MjData, no Python callback installed).

@@ -83,7 +83,7 @@ class _IndiCascade:
         self.allocator = RotorAllocator(params, config.allocation)
         self._tick = 0
         self._command: Command | None = None
-        # the compiled INDI tick (controllers/indi/native.py), None: the Python reference path
+        # the fused INDI tick (controllers/indi/native.py), None: the API path (the same laws one by one)
         self.native = (
             native.NativeTick.build(
                 params,
@@ -138,7 +138,7 @@ class _IndiCascade:
         return self._command
 
     def _indi_python(self, t: float, measurement: Measurement, setpoint: NmpcSetpoint) -> tuple[np.ndarray, dict]:
-        """One INDI sample, the Python reference: inner loop, allocation, residues -> (ω_c, info)."""
+        """One INDI sample on the API path: inner loop, allocation, residues -> (ω_c, info)."""
         cmd = self.inner.step(signals=_signals_from(measurement), setpoint=setpoint)
         alloc = self.allocator.allocate(thrust=cmd.thrust, torque=cmd.torque)
         info = {
@@ -155,7 +155,7 @@ class _IndiCascade:
         self, t: float, measurement: Measurement, setpoint: NmpcSetpoint
     ) -> tuple[np.ndarray, dict] | None:
         """The same sample in one compiled call (:mod:`controllers.indi.native`); None where the
-        Python path must run it (an invalid input: it raises or holds as it always did)."""
+        API path must run it (an invalid input: it raises or holds as it always did)."""
         f = measurement.filtered
         nt = self.native
         code = nt.step(
@@ -204,7 +204,7 @@ class _IndiCascade:
         return float(True in low.tolist() or True in high.tolist())  # = low.any() or high.any(), ~3 us less
 
     def _native_to_python(self) -> None:
-        """Hand the compiled tick's state to the Python objects (before a Python-path sample)."""
+        """Hand the fused tick's state to the API objects (before an API-path sample)."""
         if self.native is None:
             return
         s = self.native.state
@@ -213,7 +213,7 @@ class _IndiCascade:
         self.allocator.reset(omega_prev=s[native.S_CMD])  # within the speed bounds: the clip keeps it
 
     def _python_to_native(self) -> None:
-        """Seed the compiled tick's state from the Python objects (after reset or a Python sample)."""
+        """Seed the fused tick's state from the API objects (after reset or an API-path sample)."""
         if self.native is None:
             return
         rotor_speed, rate = self.inner.difference_state

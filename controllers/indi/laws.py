@@ -221,15 +221,13 @@ def decompose_attitude_error(q_e):
     u = unit_quaternion(q_e)
     q0, q1, q2, q3 = u[0], u[1], u[2], u[3]
     n = math.hypot(q0, q3)
-    reduced, yaw = np.empty(4), np.empty(4)
     if n < SINGULAR_TILT:
         h = math.hypot(q1, q2)
-        reduced[0], reduced[1], reduced[2], reduced[3] = 0.0, q1 / h, q2 / h, 0.0
-        yaw[0], yaw[1], yaw[2], yaw[3] = 1.0, 0.0, 0.0, 0.0
+        reduced = np.array([0.0, q1 / h, q2 / h, 0.0])
+        yaw = np.array([1.0, 0.0, 0.0, 0.0])
     else:
-        reduced[0], reduced[1] = (n * n) / n, (q0 * q1 - q2 * q3) / n
-        reduced[2], reduced[3] = (q0 * q2 + q1 * q3) / n, 0.0 / n
-        yaw[0], yaw[1], yaw[2], yaw[3] = q0 / n, 0.0 / n, 0.0 / n, q3 / n
+        reduced = np.array([(n * n) / n, (q0 * q1 - q2 * q3) / n, (q0 * q2 + q1 * q3) / n, 0.0])
+        yaw = np.array([q0 / n, 0.0, 0.0, q3 / n])
     tilt_angle = 2.0 * math.atan2(math.hypot(reduced[1], reduced[2]), reduced[0])
     yaw_angle = wrap_angle(2.0 * math.atan2(yaw[3], yaw[0]))
     return reduced, yaw, tilt_angle, yaw_angle
