@@ -153,3 +153,33 @@ def test_the_laws_return_their_documented_shapes():
     assert reduced.shape == yaw.shape == (4,)
     assert laws.torque_residue(I, v, v, v) == pytest.approx(np.linalg.norm(v / I))
     assert laws.input_residue(q, 2 * q) == pytest.approx(np.linalg.norm(q))
+
+
+@pytest.mark.parametrize("beyond", [-0.02, 0.02])
+def test_a_yaw_demand_just_outside_the_attainable_range_is_not_taken_as_exact(beyond):
+    """The exact path holds only where the yaw row changes sign over the λ interval: a yaw
+    demand just below its smallest (or above its largest) attainable value, by 0.02 N m, is
+    refused there, and the allocator goes to its saturated path."""
+    alloc = RotorAllocator(PARAMS)
+    rng = np.random.default_rng(8)
+    checked = 0
+    for _ in range(40):
+        w_prev = rng.uniform(800.0, 1600.0, 4)
+        target = np.array([rng.uniform(10.0, 25.0), *rng.normal(0.0, 0.3, 2), 0.0])
+        u_a, lo, hi = laws.thrust_line(target, alloc._G1_inv3, SPIN, PARAMS.thrust_min, PARAMS.thrust_max)
+        if lo > hi:
+            continue
+        end = lo if beyond < 0 else hi
+        target[3] = laws.yaw_mismatch(
+            end, u_a, SPIN, PARAMS.G1[3].copy(), alloc._K_yaw, PARAMS.thrust_coeff, 0.0, w_prev
+        )
+        target[3] += beyond
+        solved, *_ = laws.allocate_exact(
+            target, w_prev, alloc._G1_inv3, PARAMS.G1[3].copy(), alloc._K_yaw, SPIN, PARAMS.thrust_coeff,
+            PARAMS.thrust_min, PARAMS.thrust_max, PARAMS.rotor_speed_min, PARAMS.rotor_speed_max,
+        )  # fmt: skip
+        assert not solved
+        result = alloc.allocate(thrust=target[0], torque=target[1:], omega_prev=w_prev)
+        assert result.info["path"] == "bounded"
+        checked += 1
+    assert checked >= 20
