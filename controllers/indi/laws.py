@@ -2,8 +2,8 @@
 
 Each law is a small function on float64 arrays (shapes in the docstrings), compiled by numba
 (:func:`testbed.core.jit.compile_module` at the end of this file; interpreted where numba is
-missing). The flight runs them fused
-in :func:`indi_tick`, one compiled call per INDI sample; the readable API around them
+missing). The flight runs them fused in :func:`indi_tick`, one compiled call per INDI sample;
+the readable API around them
 (:mod:`controllers.indi.estimation`, ``position``, ``attitude``, ``inner_loop``, the exact path
 of :class:`controllers.allocation.RotorAllocator`, the residues of :mod:`controllers.tightening`)
 calls the same functions and wraps their results in dataclasses. A test or a mutant of a law
