@@ -118,8 +118,11 @@ class NativeTick:
         self.outputs = np.zeros(Y_SIZE)
         self.step_code = OK  # the last step's return code
         # compile, or load from numba's cache, now rather than in the loop's first sample
-        # (0.35-0.6 s a process; 11 s the first time on a machine): on scratch arrays, so nothing is kept
-        self._fn(parameters, np.zeros(S_SIZE), np.zeros(X_SIZE), np.zeros(Y_SIZE))
+        # (0.35-0.6 s a process; 11 s the first time on a machine): on scratch arrays, so nothing is
+        # kept; level attitudes, so no 0/0 even where the laws run interpreted
+        scratch = np.zeros(X_SIZE)
+        scratch[laws.X_QUAT] = scratch[laws.X_SPQUAT] = 1.0
+        self._fn(parameters, np.zeros(S_SIZE), scratch, np.zeros(Y_SIZE))
 
     @classmethod
     def build(cls, params: QuadrotorParams, **kwargs) -> NativeTick | None:

@@ -15,13 +15,11 @@ does: the INDI tick it compiles gives the bits of the C it replaced."""
 from __future__ import annotations
 
 import inspect
-import logging
 import os
+import warnings
 from typing import Any
 
 from testbed.core import cbuild
-
-log = logging.getLogger(__name__)
 
 _NUMBA: Any = None  # the numba module, or False where it cannot be imported
 _WHY_NOT = ""
@@ -36,10 +34,11 @@ def _numba():
             import numba
         except Exception as exc:  # ImportError, or a broken llvmlite: interpret instead
             _NUMBA, _WHY_NOT = False, f"numba cannot be imported ({type(exc).__name__}: {exc})"
-            log.warning(
-                "%s: the INDI laws run interpreted, about 100x slower per sample (same results to rounding); "
-                "install it with `pip install numba` (make setup does)",
-                _WHY_NOT,
+            warnings.warn(
+                f"{_WHY_NOT}: the INDI laws run interpreted, about 100x slower a sample (the same results "
+                "to rounding); install it with `pip install numba` (make setup does)",
+                RuntimeWarning,
+                stacklevel=2,
             )
         else:
             _NUMBA = numba
