@@ -183,3 +183,68 @@ def test_a_yaw_demand_just_outside_the_attainable_range_is_not_taken_as_exact(be
         assert result.info["path"] == "bounded"
         checked += 1
     assert checked >= 20
+
+
+@pytest.mark.parametrize("tilt_law", [True, False], ids=["tightly-coupled", "loosely-coupled"])
+def test_the_tick_outputs_by_their_definitions(tilt_law):
+    """Each output slot of the fused tick against its definition, computed here with numpy: the
+    NMPC wrench G1 u_0, the allocation's predicted wrench of the ω it wrote, c_t ω², the root
+    finder's iterations as the allocator reports them, the trigger flag (0 for the attitude-only
+    law), and the state it commits."""
+    gains = TiltPrioritizedGains() if tilt_law else None
+    config = AllocationConfig()
+    tick = native.NativeTick(native.parameters(PARAMS, dt=0.004, gains=gains, allocation=config))
+    rng = np.random.default_rng(21)
+    Y = native.Y
+    for _ in range(30):
+        w_prev = PARAMS.hover_rotor_speed + rng.normal(0.0, 30.0, 4)
+        rotor = PARAMS.hover_rotor_speed + rng.normal(0.0, 30.0, 4)
+        rate = rng.normal(0.0, 0.3, 3)
+        u0 = PARAMS.mass * 9.81 / 4 + rng.normal(0.0, 0.1, 4)
+        tick.seed(rotor_speed=rotor, rate=rate, omega_prev=w_prev)
+        code = tick.step(
+            specific_force=np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.2, 3),
+            rate=rate,
+            rotor_speed=rotor,
+            quat=np.array([1.0, 0.0, 0.0, 0.0]),
+            thrusts=u0,
+            setpoint_rate=np.zeros(3),
+            setpoint_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+        )
+        assert code == native.OK
+        y = tick.outputs
+        np.testing.assert_allclose(y[Y["thrust_nmpc"]], PARAMS.G1[0] @ u0, rtol=1e-14)
+        np.testing.assert_allclose(y[Y["torque_nmpc"]], PARAMS.G1[1:] @ u0, rtol=1e-12, atol=1e-15)
+        omega = y[Y["omega"]]
+        wrench = PARAMS.G1 @ (PARAMS.thrust_coeff * omega**2) + PARAMS.G2 @ (omega - w_prev) / config.dt
+        np.testing.assert_allclose(y[Y["wrench"]], wrench, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(y[Y["thrusts"]], PARAMS.thrust_coeff * omega**2, rtol=1e-15)
+        np.testing.assert_allclose(y[Y["wrench"]], np.r_[y[Y["thrust"]], y[Y["torque"]]], atol=1e-9)  # exact path
+        allocated = RotorAllocator(PARAMS, config).allocate(
+            thrust=y[Y["thrust"]], torque=y[Y["torque"]], omega_prev=w_prev
+        )
+        np.testing.assert_array_equal(allocated.omega, omega)
+        assert y[Y["iter"]] == allocated.info["iterations"]
+        assert y[Y["triggered"]] in ((0.0, 1.0) if tilt_law else (0.0,))
+        np.testing.assert_array_equal(tick.state[native.S_CMD], omega)
+        np.testing.assert_array_equal(tick.state[native.S_W], rotor)
+        np.testing.assert_array_equal(tick.state[native.S_G], rate)
+        assert tick.state[native.S_HAVE_W] == tick.state[native.S_HAVE_G] == 1.0
+
+
+def test_a_non_finite_previous_command_is_refused_before_committing_anything():
+    tick = native.NativeTick(native.parameters(PARAMS, dt=0.004, gains=None, allocation=AllocationConfig()))
+    hover = np.full(4, PARAMS.hover_rotor_speed)
+    tick.seed(rotor_speed=hover, rate=np.zeros(3), omega_prev=np.array([np.nan, *hover[1:]]))
+    state = tick.state.copy()
+    code = tick.step(
+        specific_force=np.array([0.0, 0.0, 9.81]),
+        rate=np.zeros(3),
+        rotor_speed=hover,
+        quat=np.array([1.0, 0.0, 0.0, 0.0]),
+        thrusts=np.full(4, PARAMS.mass * 9.81 / 4),
+        setpoint_rate=np.zeros(3),
+        setpoint_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+    )
+    assert code == native.INVALID
+    np.testing.assert_array_equal(tick.state, state)

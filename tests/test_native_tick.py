@@ -24,15 +24,6 @@ from testbed.core import Measurement, TestbedError
 from testbed.harness.runner import run_scenario
 from testbed.harness.scenarios import get_scenario
 
-REL = 0.0  # the same laws in the same order: equal bits
-
-
-def _close(a, b, *, scale=None) -> float:
-    """max |a - b| / (scale + 1), scale default max |b|."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    s = np.max(np.abs(b)) if scale is None else scale
-    return float(np.max(np.abs(a - b)) / (s + 1.0))
-
 
 def _snapshot(c: _IndiCascade):
     """The Python objects' state an INDI sample starts from."""
@@ -60,19 +51,15 @@ def _both(c: _IndiCascade, tick, t, measurement, setpoint, python_path):
     return compiled, reference, code
 
 
-def _compare(worst: dict, compiled, reference) -> None:
+def _compare(compared: set, compiled, reference) -> None:
+    """Every output of the sample equal to the bit (a NaN on one side fails it too); the names
+    compared go into ``compared``."""
     (omega, info), (omega_ref, info_ref) = compiled, reference
     assert list(info) == list(info_ref)
-    values = {"omega": (omega, omega_ref, None)}
+    np.testing.assert_array_equal(omega, omega_ref)
     for key in info_ref:
-        if key in ("thrust_cmd", "thrust_nmpc"):
-            values[key] = (info[key], info_ref[key], None)
-        elif key in ("force_ext", "torque_ext", "tau_res", "u_res"):
-            values[key] = (info[key], info_ref[key], 1.0)
-        else:  # flags and the tightened sets' figures: equal
-            assert info[key] == info_ref[key], key
-    for key, (a, b, scale) in values.items():
-        worst[key] = max(worst.get(key, 0.0), _close(a, b, scale=scale))
+        np.testing.assert_array_equal(np.asarray(info[key]), np.asarray(info_ref[key]), err_msg=key)
+    compared.update(["omega", *info_ref])
 
 
 @pytest.mark.parametrize("cls", [TightlyCoupledController, LooselyCoupledController])
@@ -83,22 +70,23 @@ def test_compiled_tick_matches_the_python_reference_on_a_recorded_flight(cls):
     assert tick is not None
     ctrl.native = None  # the flight runs the Python reference; each sample is also run compiled
     python_path = ctrl._indi_python
-    worst: dict[str, float] = {}
+    compared: set[str] = set()
     samples = []
 
     def checked(t, measurement, setpoint):
         compiled, reference, _ = _both(ctrl, tick, t, measurement, setpoint, python_path)
         samples.append(compiled is not None)
         if compiled is not None:
-            _compare(worst, compiled, reference)
+            _compare(compared, compiled, reference)
         return reference
 
     ctrl._indi_python = checked
     result = run_scenario(sc, ctrl, plant="mujoco", seed=0)
     assert result.status.name == "FINISHED"
     assert len(samples) == 751 and all(samples)
-    assert set(worst) >= {"omega", "thrust_cmd", "force_ext", "torque_ext"}
-    assert all(w <= REL for w in worst.values()), worst
+    assert compared >= {"omega", "thrust_cmd", "force_ext", "torque_ext"}
+    if cls is TightlyCoupledController:  # the residues (41)-(42) feed its tightened sets
+        assert {"tau_res", "u_res"} <= compared
 
 
 def _random_sample(rng):
@@ -135,7 +123,7 @@ def test_compiled_tick_matches_on_random_states_with_saturation_and_flips(cls):
     ctrl = cls()
     tick = ctrl.native
     ctrl.native = None
-    worst: dict[str, float] = {}
+    compared: set[str] = set()
     codes, triggered = [], 0
     for _ in range(300):
         measurement, setpoint = _random_sample(rng)
@@ -145,10 +133,9 @@ def test_compiled_tick_matches_on_random_states_with_saturation_and_flips(cls):
         compiled, reference, _ = _both(ctrl, tick, 0.0, measurement, setpoint, ctrl._indi_python)
         assert compiled is not None
         codes.append(tick.step_code)
-        _compare(worst, compiled, reference)
+        _compare(compared, compiled, reference)
         triggered += reference[1].get("tilt_triggered", 0.0) > 0
     assert {native.OK, native.SATURATED} <= set(codes)
-    assert all(w <= REL for w in worst.values()), worst
     if cls is TightlyCoupledController:
         assert triggered >= 5
 

@@ -441,9 +441,7 @@ def indi_tick(P, S, X, Y) -> int:
     if p["tilt_law"]:
         _, magnitude, direction = thrust_vector(p["mass"], thrust_nmpc, R, sf, thrust_f)
         q_cmd = commanded_attitude(direction, X[X_SPQUAT : X_SPQUAT + 4])
-        reduced, _, tilt_angle, yaw_angle = decompose_attitude_error(attitude_error(q_cmd, q))
-        if not (all_finite(reduced) and math.isfinite(tilt_angle) and math.isfinite(yaw_angle)):
-            return TICK_INVALID
+        reduced, _, tilt_angle, yaw_angle = decompose_attitude_error(attitude_error(q_cmd, q))  # NaN: caught below
         rate_error = X[X_SPRATE : X_SPRATE + 3] - rate
         rate_dot_cmd, _, _, _, triggered = tilt_prioritized_acceleration(
             p["k_r"], p["k_y"], p["rho"], p["k_omega"], p["normalise"], p["torque_floor"], p["flip_angle"], I,
