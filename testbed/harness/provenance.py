@@ -49,7 +49,7 @@ def package_versions() -> dict[str, str]:
 
 # the compiled paths a run may take: key -> (library name in testbed.core.cbuild, its off switch)
 COMPILED_PATHS = {
-    "native_indi_tick": ("indi_tick", "TESTBED_NATIVE_TICK"),  # controllers/indi/native.py
+    "native_indi_tick": ("indi_tick", "TESTBED_NATIVE_TICK"),  # controllers/indi/native.py (numba, laws.py)
     "native_force_model": ("quadrotor_passive", "TESTBED_NATIVE_PLANT"),  # harness/plants/quadrotor_native.py
     "native_sensor_filter": ("sensor_filter", "TESTBED_NATIVE_SENSORS"),  # harness/sensor_filter.py
     "blasfeo": ("blasfeo", "TESTBED_BLASFEO"),  # controllers/nmpc/blasfeo.py (HPIPM's BLASFEO)
@@ -60,7 +60,8 @@ COMPILED_PATHS = {
 def compiled_paths() -> dict[str, object]:
     """Which compiled paths this process took so far (each module records its library in
     :func:`testbed.core.cbuild.loaded` when it loads it): per entry of :data:`COMPILED_PATHS` the
-    library file, ``"python: <why>"`` (switched off, not buildable, not loadable), for the BLASFEO
+    library file (for the INDI tick ``"numba <version>"``: its laws are numba-compiled Python),
+    ``"python: <why>"`` (switched off, not buildable, not loadable), for the BLASFEO
     ``"avx2: <file>"`` or ``"generic: ..."``, or ``"not used"``; ``casadi_codegen``: the compiled
     casadi functions (name -> file)."""
     loaded = cbuild.loaded()
