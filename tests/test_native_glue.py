@@ -202,3 +202,24 @@ def test_the_flat_layouts_tile_their_arrays():
     assert tiles(native.Y.values(), laws.Y_SIZE)
     assert tiles([native.S_HAVE_W, native.S_W, native.S_HAVE_G, native.S_G, native.S_CMD], laws.S_SIZE)
     assert (laws.S_SIZE, laws.X_SIZE, laws.Y_SIZE) == (13, 25, 30)
+
+
+def test_laws_numba_cannot_cache_still_compile_with_one_warning():
+    """A module numba finds no cache folder for (here: one with no source file) is compiled
+    anyway, uncached, with one warning naming the fix, instead of failing at import."""
+    import types
+    import warnings
+
+    from testbed.core import jit
+
+    if not jit.compiled():
+        pytest.skip(f"the laws run interpreted here ({jit.path()})")
+    module = types.ModuleType("uncachable_laws")
+    exec("def twice(x):\n    return 2.0 * x\n\ndef four_times(x):\n    return twice(twice(x))\n", module.__dict__)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        jit.compile_module(module.__dict__)
+    assert module.four_times(1.5) == 6.0
+    assert hasattr(module.four_times, "overloads")  # numba's, not the Python function
+    messages = [str(w.message) for w in caught if "cannot cache uncachable_laws" in str(w.message)]
+    assert len(messages) == 1 and "NMPC_CODEGEN_CACHE" in messages[0]

@@ -23,6 +23,7 @@ from testbed.core import cbuild
 
 _NUMBA: Any = None  # the numba module, or False where it cannot be imported
 _WHY_NOT = ""
+_UNCACHED: set[str] = set()  # modules whose laws numba could not cache (warned about once)
 
 
 def _numba():
@@ -60,7 +61,18 @@ def compile_module(namespace: dict[str, Any]) -> None:
     module = namespace["__name__"]
     for name, value in list(namespace.items()):
         if inspect.isfunction(value) and value.__module__ == module:
-            namespace[name] = numba.njit(cache=True)(value)
+            try:
+                namespace[name] = numba.njit(cache=True)(value)
+            except RuntimeError as exc:  # numba found no folder it can write its cache to
+                if module not in _UNCACHED:
+                    _UNCACHED.add(module)
+                    warnings.warn(
+                        f"numba cannot cache {module} ({exc}): it compiles again in every process; point "
+                        "$NMPC_CODEGEN_CACHE at a writable folder",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
+                namespace[name] = numba.njit(value)
 
 
 def compiled() -> bool:
