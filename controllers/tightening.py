@@ -32,8 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.indi import laws
-from controllers.indi.attitude import _diagonal, _vector3
 from testbed.core import TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
 
@@ -46,6 +44,9 @@ def torque_residue(
 ) -> float:
     """(41) ``||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` [rad/s²]; torques (3,) [N m] in the body
     frame; ``torque_alloc`` is the torque the allocation predicts for ω_c."""
+    from controllers.indi import laws  # here: the wing's controllers use this module, and not numba
+    from controllers.indi.attitude import _diagonal, _vector3
+
     return float(
         laws.torque_residue(_diagonal(inertia), _vector3(torque_ext), _vector3(torque_alloc), _vector3(torque_nmpc))
     )
@@ -53,6 +54,8 @@ def torque_residue(
 
 def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float:
     """(42) ``||u_c(ω_c) - u_0||`` [N]; thrusts (4,) [N], ``u_c = c_t ω_c∘²``."""
+    from controllers.indi import laws
+
     return float(
         laws.input_residue(
             np.ascontiguousarray(thrusts_cmd, dtype=float).reshape(4),
