@@ -45,23 +45,19 @@ def torque_residue(
     """(41) ``||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` [rad/s²]; torques (3,) [N m] in the body
     frame; ``torque_alloc`` is the torque the allocation predicts for ω_c."""
     from controllers.indi import laws  # here: the wing's controllers use this module, and not numba
-    from controllers.indi.attitude import _diagonal, _vector3
+    from controllers.indi.attitude import _diagonal
+    from controllers.indi.estimation import _vector
 
-    return float(
-        laws.torque_residue(_diagonal(inertia), _vector3(torque_ext), _vector3(torque_alloc), _vector3(torque_nmpc))
-    )
+    torques = (_vector(torque_ext, 3), _vector(torque_alloc, 3), _vector(torque_nmpc, 3))
+    return float(laws.torque_residue(_diagonal(inertia), *torques))
 
 
 def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float:
     """(42) ``||u_c(ω_c) - u_0||`` [N]; thrusts (4,) [N], ``u_c = c_t ω_c∘²``."""
     from controllers.indi import laws
+    from controllers.indi.estimation import _vector
 
-    return float(
-        laws.input_residue(
-            np.ascontiguousarray(thrusts_cmd, dtype=float).reshape(4),
-            np.ascontiguousarray(thrusts_nmpc, dtype=float).reshape(4),
-        )
-    )
+    return float(laws.input_residue(_vector(thrusts_cmd, 4), _vector(thrusts_nmpc, 4)))
 
 
 _TIME_TOL = 1e-9  # s, per second of window: far below any sample period, far above float rounding

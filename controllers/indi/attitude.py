@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.indi import laws
+from controllers.indi.estimation import _vector
 from testbed.core import TestbedError
 
 
@@ -82,7 +83,7 @@ class TiltPrioritizedResult:
 
 def _checked(q: np.ndarray) -> np.ndarray:
     """``q`` (4,) as float64, refused where it has no direction (the laws normalise it)."""
-    q = np.ascontiguousarray(q, dtype=float).reshape(4)
+    q = _vector(q, 4)
     if not np.isfinite(laws.unit_quaternion(q)[0]):
         raise TestbedError(f"attitude control got an invalid quaternion {q}")
     return q
@@ -95,10 +96,6 @@ def _diagonal(inertia: np.ndarray) -> np.ndarray:
     if np.any(inertia != np.diag(diagonal)):
         raise TestbedError(f"the INDI laws take the inertia in principal axes (diagonal), got {inertia.tolist()}")
     return diagonal
-
-
-def _vector3(v) -> np.ndarray:
-    return np.ascontiguousarray(v, dtype=float).reshape(3)
 
 
 def attitude_error(*, q_cmd: np.ndarray, q_meas: np.ndarray) -> np.ndarray:
@@ -115,18 +112,18 @@ def decompose_attitude_error(q_e: np.ndarray) -> AttitudeErrorParts:
 
 def shortest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Unit quaternion of the smallest rotation taking unit vector ``a`` to ``b`` (both (3,))."""
-    return laws.shortest_rotation(_vector3(a), _vector3(b))
+    return laws.shortest_rotation(_vector(a, 3), _vector(b, 3))
 
 
 def commanded_attitude(*, thrust_direction: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """q_c of (52): body z along ``thrust_direction`` (3,) inertial, reached from the
     attitude ``heading`` (4,) (e.g. the NMPC's) by the smallest tilt, so q_c keeps its yaw."""
-    return laws.commanded_attitude(_vector3(thrust_direction), _checked(heading))
+    return laws.commanded_attitude(_vector(thrust_direction, 3), _checked(heading))
 
 
 def desired_rate_acceleration(*, inertia: np.ndarray, torque_nmpc: np.ndarray, rate: np.ndarray) -> np.ndarray:
     """(51) ``Ω̇_d = I_v⁻¹ (τ_NMPC - Ω_f × I_v Ω_f)``, (3,) [rad/s²]."""
-    return laws.desired_rate_acceleration(_diagonal(inertia), _vector3(torque_nmpc), _vector3(rate))
+    return laws.desired_rate_acceleration(_diagonal(inertia), _vector(torque_nmpc, 3), _vector(rate, 3))
 
 
 def tilt_prioritized_acceleration(
@@ -147,7 +144,7 @@ def tilt_prioritized_acceleration(
     rate_dot_cmd, tilt_accel, tilt_torque, scale, triggered = laws.tilt_prioritized_acceleration(
         gains.k_r, gains.k_y, gains.rho, np.asarray(gains.k_omega, dtype=float), gains.normalise_to_disturbance,
         gains.tilt_torque_floor, gains.flip_trigger_angle, _diagonal(inertia), errors.reduced, errors.tilt_angle,
-        errors.yaw_angle, _vector3(rate_error), _vector3(rate_dot_ff), _vector3(torque_ext),
+        errors.yaw_angle, _vector(rate_error, 3), _vector(rate_dot_ff, 3), _vector(torque_ext, 3),
     )  # fmt: skip
     return TiltPrioritizedResult(
         rate_dot_cmd=rate_dot_cmd,
@@ -163,4 +160,6 @@ def torque_command(
     *, inertia: np.ndarray, rate_dot_cmd: np.ndarray, rate_dot: np.ndarray, rotor_torque: np.ndarray
 ) -> np.ndarray:
     """(53) ``τ_c = τ_f + I_v (Ω̇_c - Ω̇_f)``, (3,) [N m]; ``rotor_torque`` τ_f from (49)."""
-    return laws.torque_command(_diagonal(inertia), _vector3(rate_dot_cmd), _vector3(rate_dot), _vector3(rotor_torque))
+    return laws.torque_command(
+        _diagonal(inertia), _vector(rate_dot_cmd, 3), _vector(rate_dot, 3), _vector(rotor_torque, 3)
+    )

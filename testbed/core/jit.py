@@ -55,10 +55,9 @@ def compile_module(namespace: dict[str, Any]) -> None:
     run (mutmut's ``MUTANT_UNDER_TEST``: its trampolines are not numba code, and the mutants must
     run as written). Compilation happens at each function's first call, then comes from the
     cache. The functions are not decorated: mutation tools skip decorated functions."""
-    numba = _numba()
-    if numba is None or _WHY_NOT or "MUTANT_UNDER_TEST" in os.environ:
+    if not compiled():
         return
-    module = namespace["__name__"]
+    numba, module = _numba(), namespace["__name__"]
     for name, value in list(namespace.items()):
         if inspect.isfunction(value) and value.__module__ == module:
             try:
