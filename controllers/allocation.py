@@ -148,7 +148,9 @@ class RotorAllocator:
         )  # fmt: skip
 
     def _residual(self, omega: np.ndarray, target: np.ndarray, w_prev: np.ndarray) -> np.ndarray:
-        return target - self._G1 @ (self._ct * omega * omega) - self._K @ (omega - w_prev)
+        """The wrench demand ``target`` (4,) less the model's wrench for ω (4,): the law of
+        :func:`controllers.indi.laws.predicted_wrench`, the one the exact path and the tick use."""
+        return target - self.predicted_wrench(omega=omega, omega_prev=w_prev)
 
     def _jacobian(self, omega: np.ndarray) -> np.ndarray:
         """d(wrench)/dω, (4, 4): ``G1 diag(2 c_t ω) + G2/Δt``, with ω floored (see config)."""
