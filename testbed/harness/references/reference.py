@@ -15,6 +15,7 @@ one :class:`testbed.core.ReferencePoint` (re-exported here, where it used to be 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +24,7 @@ import numpy as np
 
 from testbed.core import ReferencePoint, TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
+from testbed.harness.references import interpolation
 from testbed.harness.references.flatness import FlatState, flat_to_state
 
 log = logging.getLogger(__name__)
@@ -113,6 +115,8 @@ class Reference:
         block = np.hstack([self.position, self.velocity, self.quaternion, self.body_rate, self.thrust])
         block.setflags(write=False)
         object.__setattr__(self, "_horizon_block", block)
+        object.__setattr__(self, "_t_first", float(t[0]))
+        object.__setattr__(self, "_spacing", self.dt)
 
     # --- construction -----------------------------------------------------------------------
     @classmethod
@@ -192,18 +196,20 @@ class Reference:
 
     def _weights(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower indices (M,) and interpolation fractions (M,) for ``times`` (clamped)."""
-        x = np.clip((np.asarray(times, dtype=float) - self.t[0]) / self.dt, 0.0, self.t.size - 1)
-        i0 = np.minimum(np.floor(x).astype(int), self.t.size - 2)
-        return i0, x - i0
+        times = np.ascontiguousarray(times, dtype=float)
+        if not np.isfinite(times).all():
+            raise TestbedError(f"Reference {self.name!r}: times must be finite, got {times[~np.isfinite(times)][:3]}")
+        return interpolation.grid_weights(times, float(self.t[0]), self.dt, self.t.size)
 
     def _interp(self, arr: np.ndarray, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
         if arr.ndim == 1:
-            return arr[i0] * (1 - f) + arr[i0 + 1] * f
-        return arr[i0] * (1 - f)[:, None] + arr[i0 + 1] * f[:, None]
+            return interpolation.interpolate_rows(arr.reshape(-1, 1), i0, f)[:, 0]
+        return interpolation.interpolate_rows(arr, i0, f)
 
     def _quat(self, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
-        q = self._interp(self.quaternion, i0, f)  # neighbours share a hemisphere: nlerp is fine
-        return q / np.linalg.norm(q, axis=1, keepdims=True)
+        q = self._interp(self.quaternion, i0, f)
+        interpolation.normalise_rows(q, 0, 4)
+        return q
 
     # --- queries ----------------------------------------------------------------------------
     def sample(self, t: float) -> ReferencePoint:
@@ -246,15 +252,11 @@ class Reference:
         Returns ``(x_ref, u_ref)``: x_ref (n + 1, 13) at ``t0 + i dt``, i = 0..n, and
         u_ref (n, 4) at ``t0 + i dt``, i = 0..n-1. Clamped/held outside the grid.
         """
-        if n < 1 or not dt > 0:
-            raise TestbedError(f"Reference.horizon needs n >= 1 and dt > 0, got n={n}, dt={dt}")
-        times = t0 + dt * np.arange(n + 1)
-        # = (self.states(times), self.inputs(times[:-1])), element for element, in one interpolation
-        i0, f = self._weights(times)
-        block = self._interp(self._horizon_block, i0, f)
-        q = np.ascontiguousarray(block[:, 6:10])
-        x_ref = np.concatenate([block[:, 0:6], q / np.linalg.norm(q, axis=1, keepdims=True), block[:, 10:13]], axis=1)
-        return x_ref, np.ascontiguousarray(block[:-1, 13:17])
+        if n < 1 or not 0 < dt < math.inf:
+            raise TestbedError(f"Reference.horizon needs n >= 1 and a finite dt > 0, got n={n}, dt={dt}")
+        if not math.isfinite(t0):
+            raise TestbedError(f"Reference.horizon needs a finite start time t0 [s], got {t0}")
+        return interpolation.horizon(self._horizon_block, self._t_first, self._spacing, float(t0), float(dt), int(n))
 
 
 # --- feasibility ------------------------------------------------------------------------------
