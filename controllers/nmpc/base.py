@@ -84,8 +84,9 @@ class PlanShift:
     (quaternions renormalised). ``stages = 1`` is the classic shift x_k <- x_{k+1}.
 
     The per-element stage, offset and last stage of ``w`` are computed once for the layout, so a
-    shift is a few vector operations on w (~5 µs where interpolating x, u and s one by one took
-    ~35 µs); element by element it is the same arithmetic, so the same bits.
+    shift is one compiled pass over w (:mod:`controllers.nmpc.shift_law`, ~2 µs; numpy's vector
+    form of it took ~25 µs, interpolating x, u and s one by one ~35 µs); element by element it
+    is the same arithmetic, so the same bits.
     """
 
     def __init__(self, layout: Layout) -> None:
@@ -96,7 +97,10 @@ class PlanShift:
             rows = np.broadcast_to(np.arange(n_rows).reshape((-1,) + (1,) * (idx.ndim - 1)), idx.shape)
             stage[idx], offset[idx], last[idx] = rows, idx - rows * nz, n_rows - 1
         self._nz, self._stage, self._offset, self._last = nz, stage, offset, last
-        self._quat = layout.x[:, QUAT]
+        self._quat = np.ascontiguousarray(layout.x[:, QUAT], dtype=np.int64)
+        from controllers.nmpc import shift_law  # here: the wing's solvers import this module, not numba
+
+        self._shifted = shift_law.shifted
         # (source indices and weights) per shift: a loop's elapsed times take a dozen float values
         self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -117,10 +121,7 @@ class PlanShift:
         src0, g, src1, f = self._weights_of(stages)
         if stages == 1.0:  # the classic shift: a gather (its weights are 1 and 0), no renormalising
             return w[src0]
-        out = g * w[src0] + f * w[src1]
-        q = out[self._quat]
-        out[self._quat] = q / np.linalg.norm(q, axis=1, keepdims=True)  # keep the quaternions unit
-        return out
+        return self._shifted(w, src0, g, src1, f, self._quat)  # the quaternions kept unit
 
 
 def shift_plan(layout: Layout, w: np.ndarray, stages: float = 1.0) -> np.ndarray:
