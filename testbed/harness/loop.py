@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import time as _time
 import traceback
 from collections.abc import Callable
@@ -159,7 +160,7 @@ def simulate(
     states = np.zeros((n_steps + 1, n_state))
     commands: np.ndarray | None = None  # sized by the first command (4 rotor speeds, 1 flap angle, ...)
     extras: dict[str, np.ndarray] = {}
-    meas_log: dict[str, list[np.ndarray]] = {}
+    meas_rows: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = []  # (raw, filtered) per measurement
     meas_time: list[float] = []
     info_log = _InfoLog()
     status, reason = ExitStatus.FINISHED, ""
@@ -180,9 +181,7 @@ def simulate(
             if fresh is not None:
                 measurement = fresh
                 meas_time.append(measurement.time)
-                for name, value in measurement.raw.items():
-                    meas_log.setdefault(f"meas_{name}", []).append(value)
-                    meas_log.setdefault(f"filt_{name}", []).append(measurement.filtered[name])
+                meas_rows.append((measurement.raw, measurement.filtered))  # columns built at the end
             t = k * dt
             if k % ctrl_steps == 0:
                 c0 = _time.perf_counter()
@@ -215,7 +214,8 @@ def simulate(
             last = k + 1
             if limit is not None and k % check_steps == 0:
                 target = reference.sample(t).position if checked is None else checked[k // check_steps]
-                off = float(np.linalg.norm(states[k, :3] - target))
+                gap = states[k, :3] - target
+                off = math.sqrt(gap.dot(gap))  # = np.linalg.norm(gap), without its dispatch
                 if off > limit:
                     status = ExitStatus.OFF_REFERENCE
                     reason = f"{off:.2f} m from the reference at t = {t:.3f} s (divergence_distance {limit:g} m)"
@@ -247,7 +247,7 @@ def simulate(
     series = {"time": times[:last], "state": states[:last], "command": commands[:last]}
     series.update({key: values[:last] for key, values in extras.items()})
     series["meas_time"] = np.asarray(meas_time)
-    series.update({key: np.asarray(values) for key, values in meas_log.items()})
+    series.update(_measurement_columns(meas_rows))
     series.update(info_log.arrays())
     wall = _time.perf_counter() - wall_start
     result = RunResult(
@@ -273,6 +273,17 @@ def simulate(
     if status is not ExitStatus.FINISHED:
         log.warning("run %s/%s ended: %s", spec.scenario, controller.name, reason.splitlines()[0])
     return result
+
+
+def _measurement_columns(rows: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]) -> dict[str, np.ndarray]:
+    """``meas_<channel>`` (raw) and ``filt_<channel>`` (filtered), (M, dim) each, channel by channel in
+    the order they first appear, from the (raw, filtered) readings of the M measurements."""
+    names = dict.fromkeys(name for raw, _ in rows for name in raw)
+    columns: dict[str, np.ndarray] = {}
+    for name in names:
+        columns[f"meas_{name}"] = np.asarray([raw[name] for raw, _ in rows if name in raw])
+        columns[f"filt_{name}"] = np.asarray([filtered[name] for raw, filtered in rows if name in raw])
+    return columns
 
 
 def _check_positions(reference: Reference, times: np.ndarray) -> np.ndarray | None:

@@ -141,8 +141,11 @@ class MujocoQuadrotor:
         if config.slung_load:
             self._hook_site, self._payload_site = m.site("hook").id, m.site("payload").id
             self._payload_body = int(m.site_bodyid[self._payload_site])
-            if self._load_dofs.tolist() != list(range(self._load_dofs[0], self._load_dofs[0] + 3)):
-                raise AssertionError("the payload's slide joints must be three consecutive dofs")
+            if self._load_dofs.tolist() != list(range(self._load_dofs[0], self._load_dofs[0] + 3)) or (
+                self._load_qpos.tolist() != list(range(self._load_qpos[0], self._load_qpos[0] + 3))
+            ):
+                raise AssertionError("the payload's slide joints must be three consecutive dofs and qpos entries")
+        self._state_parts = self._views_of_state()
         self.cable_tension = 0.0
         self._derived_stale = False  # after mj_step: ten_length, cable_tension are the last RK4 stage's
         self._warnings_seen = 0
@@ -234,11 +237,18 @@ class MujocoQuadrotor:
 
     @property
     def state(self) -> np.ndarray:
+        return np.concatenate(self._state_parts)
+
+    def _views_of_state(self) -> tuple[np.ndarray, ...]:
+        """The state's parts as views of MjData's arrays, in the analytic layout (their memory is
+        MjData's for its lifetime, so they are taken once: :attr:`state` is one concatenation)."""
         d = self.data
-        parts = [d.qpos[0:3], d.qvel[0:3], d.qpos[3:7], d.qvel[3:6], self._rotor_speeds(d)]
+        rotors = d.qvel[6:10] if self.config.rotor_bodies else d.act  # the hinges are dofs 6..9 (checked)
+        parts = [d.qpos[0:3], d.qvel[0:3], d.qpos[3:7], d.qvel[3:6], rotors]
         if self.config.slung_load:
-            parts += [d.qpos[self._load_qpos], d.qvel[self._load_dofs]]
-        return np.concatenate(parts)
+            q0, v0 = int(self._load_qpos[0]), int(self._load_dofs[0])
+            parts += [d.qpos[q0 : q0 + 3], d.qvel[v0 : v0 + 3]]
+        return tuple(parts)
 
     def set_state(self, x: np.ndarray, *, time: float | None = None) -> None:
         """Write a state in the analytic layout (17 or 23) into MuJoCo (also used as a puppet)."""
@@ -315,7 +325,7 @@ class MujocoQuadrotor:
         self._derived_stale = False
         sd = self.data.sensordata.copy()  # one copy; the readings are views of it, not of MjData
         readings = {name: sd[s] for name, s in self._sensor.items()}
-        readings["rotor_speed"] = self._rotor_speeds(self.data).copy()
+        readings["rotor_speed"] = self._state_parts[4].copy()  # the rotor speeds
         return readings
 
     def log_extras(self) -> dict[str, float]:
