@@ -13,6 +13,7 @@ and a ``Reference`` (the wing section's reference is its rest state, an array).
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import math
@@ -20,6 +21,8 @@ import time as _time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import chain, repeat
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -78,8 +81,8 @@ class _InfoLog:
     _PLAIN = frozenset((float, int, str, np.float64, np.ndarray, type(None)))  # kept as they are
 
     def _column(self, key: str) -> list[Any]:
-        column = [row.get(key) for row in self._rows]
-        if {type(v) for v in column} <= self._PLAIN:  # the usual case: nothing to convert or drop
+        column = list(map(dict.get, self._rows, repeat(key)))  # = [row.get(key) for row in rows], in C
+        if set(map(type, column)) <= self._PLAIN:  # the usual case: nothing to convert or drop
             return column
         return [self._value(v) for v in column]
 
@@ -110,8 +113,8 @@ class _InfoLog:
             sample = next((v for v in column if v is not None), None)
             if isinstance(sample, str):
                 out[f"ctrl_{key}"] = np.array(["" if v is None else v for v in column])
-            elif np.ndim(sample) == 0:
-                out[f"ctrl_{key}"] = np.array([np.nan if v is None else float(v) for v in column])
+            elif np.ndim(sample) == 0:  # numbers (booleans made floats): float(v) each, in one conversion
+                out[f"ctrl_{key}"] = np.array([np.nan if v is None else v for v in column], dtype=float)
             else:
                 shape = np.shape(sample)
                 out[f"ctrl_{key}"] = np.array(
@@ -166,90 +169,86 @@ def simulate(
     status, reason = ExitStatus.FINISHED, ""
     command: Command | None = None
     measurement: Measurement | None = None
-    # The set-up's objects (the imported packages among them: numba alone brings ~90k) are not the
-    # loop's garbage: frozen, the cyclic collector's passes in the loop skip them (one full pass
-    # over them cost 0.06 s of a 1.6 s RACE1 loop). Unfrozen at the end, so nothing is kept.
-    gc.freeze()
-    wall_start = _time.perf_counter()
-    controller_wall = 0.0
-    bar = _progress_bar(n_steps, spec, controller) if progress else None
-    k = 0
-    last = 0  # number of logged samples
-    try:
-        for k in range(n_steps + 1):
-            fresh = sensors.tick(k, plant.read_sensors)
-            if fresh is not None:
-                measurement = fresh
-                meas_time.append(measurement.time)
-                meas_rows.append((measurement.raw, measurement.filtered))  # columns built at the end
-            t = k * dt
-            if k % ctrl_steps == 0:
-                c0 = _time.perf_counter()
+    with _collector_frozen():
+        wall_start = _time.perf_counter()
+        controller_wall = 0.0
+        bar = _progress_bar(n_steps, spec, controller) if progress else None
+        k = 0
+        last = 0  # number of logged samples
+        try:
+            for k in range(n_steps + 1):
+                fresh = sensors.tick(k, plant.read_sensors)
+                if fresh is not None:
+                    measurement = fresh
+                    meas_time.append(measurement.time)
+                    meas_rows.append((measurement.raw, measurement.filtered))  # columns built at the end
+                t = k * dt
+                if k % ctrl_steps == 0:
+                    c0 = _time.perf_counter()
+                    try:
+                        if command is None:
+                            controller.reset(t0=t, measurement=measurement, reference=reference)
+                        command = controller.compute(t, measurement, reference)
+                    except (SimulationEnded, KeyboardInterrupt):
+                        raise
+                    except Exception as exc:  # a controller bug must not kill a sweep
+                        status = ExitStatus.CONTROLLER_ERROR
+                        reason = f"controller raised {type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+                        break
+                    if not isinstance(command, Command):
+                        status = ExitStatus.CONTROLLER_ERROR
+                        reason = f"controller returned {type(command).__name__}, expected a testbed.core.Command"
+                        break
+                    controller_wall += _time.perf_counter() - c0
+                    info_log.add(t, dict(command.info))
+                times[k] = t
+                states[k] = plant.state
+                if commands is None:
+                    commands = np.full((n_steps + 1, np.size(command.values)), np.nan)
+                commands[k] = command.values
+                for key, value in plant.log_extras().items():
+                    column = extras.get(key)
+                    if column is None:  # not setdefault: that would allocate a whole column every step
+                        column = extras[key] = np.full(n_steps + 1, np.nan)
+                    column[k] = value
+                last = k + 1
+                if limit is not None and k % check_steps == 0:
+                    target = reference.sample(t).position if checked is None else checked[k // check_steps]
+                    gap = states[k, :3] - target
+                    off = math.sqrt(gap.dot(gap))  # = np.linalg.norm(gap), without its dispatch
+                    if off > limit:
+                        status = ExitStatus.OFF_REFERENCE
+                        reason = f"{off:.2f} m from the reference at t = {t:.3f} s (divergence_distance {limit:g} m)"
+                        break
+                if on_step is not None:
+                    on_step(t)
+                if k == n_steps:
+                    break
                 try:
-                    if command is None:
-                        controller.reset(t0=t, measurement=measurement, reference=reference)
-                    command = controller.compute(t, measurement, reference)
-                except (SimulationEnded, KeyboardInterrupt):
-                    raise
-                except Exception as exc:  # a controller bug must not kill a sweep
-                    status = ExitStatus.CONTROLLER_ERROR
-                    reason = f"controller raised {type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+                    plant.step(command)
+                except TestbedError as exc:  # a command the plant refuses (NaN, out of range)
+                    status, reason = ExitStatus.CONTROLLER_ERROR, str(exc)
                     break
-                if not isinstance(command, Command):
-                    status = ExitStatus.CONTROLLER_ERROR
-                    reason = f"controller returned {type(command).__name__}, expected a testbed.core.Command"
-                    break
-                controller_wall += _time.perf_counter() - c0
-                info_log.add(t, dict(command.info))
-            times[k] = t
-            states[k] = plant.state
-            if commands is None:
-                commands = np.full((n_steps + 1, np.size(command.values)), np.nan)
-            commands[k] = command.values
-            for key, value in plant.log_extras().items():
-                column = extras.get(key)
-                if column is None:  # not setdefault: that would allocate a whole column every step
-                    column = extras[key] = np.full(n_steps + 1, np.nan)
-                column[k] = value
-            last = k + 1
-            if limit is not None and k % check_steps == 0:
-                target = reference.sample(t).position if checked is None else checked[k // check_steps]
-                gap = states[k, :3] - target
-                off = math.sqrt(gap.dot(gap))  # = np.linalg.norm(gap), without its dispatch
-                if off > limit:
-                    status = ExitStatus.OFF_REFERENCE
-                    reason = f"{off:.2f} m from the reference at t = {t:.3f} s (divergence_distance {limit:g} m)"
-                    break
-            if on_step is not None:
-                on_step(t)
-            if k == n_steps:
-                break
-            try:
-                plant.step(command)
-            except TestbedError as exc:  # a command the plant refuses (NaN, out of range)
-                status, reason = ExitStatus.CONTROLLER_ERROR, str(exc)
-                break
-            if bar is not None and k % 500 == 0:
-                bar.update(min(500, n_steps - bar.n))
-    except SimulationEnded as end:  # keep the offending state: it shows what went wrong
-        status, reason = end.status, str(end)
-        if k + 1 <= n_steps:
-            times[k + 1], states[k + 1], commands[k + 1] = plant.time, plant.state, commands[k]
-            last = k + 2
-    except KeyboardInterrupt:
-        status, reason = ExitStatus.INTERRUPTED, "interrupted by the user (Ctrl-C)"
-    finally:
-        gc.unfreeze()
-        if bar is not None:
-            bar.close()
-    if commands is None:
-        commands = np.full((n_steps + 1, 0), np.nan)
-    series = {"time": times[:last], "state": states[:last], "command": commands[:last]}
-    series.update({key: values[:last] for key, values in extras.items()})
-    series["meas_time"] = np.asarray(meas_time)
-    series.update(_measurement_columns(meas_rows))
-    series.update(info_log.arrays())
-    wall = _time.perf_counter() - wall_start
+                if bar is not None and k % 500 == 0:
+                    bar.update(min(500, n_steps - bar.n))
+        except SimulationEnded as end:  # keep the offending state: it shows what went wrong
+            status, reason = end.status, str(end)
+            if k + 1 <= n_steps:
+                times[k + 1], states[k + 1], commands[k + 1] = plant.time, plant.state, commands[k]
+                last = k + 2
+        except KeyboardInterrupt:
+            status, reason = ExitStatus.INTERRUPTED, "interrupted by the user (Ctrl-C)"
+        finally:
+            if bar is not None:
+                bar.close()
+        if commands is None:
+            commands = np.full((n_steps + 1, 0), np.nan)
+        series = {"time": times[:last], "state": states[:last], "command": commands[:last]}
+        series.update({key: values[:last] for key, values in extras.items()})
+        series["meas_time"] = np.asarray(meas_time)
+        series.update(_measurement_columns(meas_rows))
+        series.update(info_log.arrays())
+        wall = _time.perf_counter() - wall_start
     result = RunResult(
         scenario=spec.scenario,
         controller=controller.name,
@@ -275,14 +274,34 @@ def simulate(
     return result
 
 
+@contextlib.contextmanager
+def _collector_frozen():
+    """The set-up's objects (the imported packages among them: numba alone brings ~90k) are not the
+    loop's garbage: frozen (``gc.freeze``), the cyclic collector's passes skip them while the loop
+    runs and while its logs become arrays (one full pass over them cost 0.06 s of a 1.6 s RACE1
+    loop; building the info columns of a 20 s flight triggered two or three). Unfrozen after, however
+    the block ends, so nothing is kept."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def _measurement_columns(rows: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]) -> dict[str, np.ndarray]:
     """``meas_<channel>`` (raw) and ``filt_<channel>`` (filtered), (M, dim) each, channel by channel in
-    the order they first appear, from the (raw, filtered) readings of the M measurements."""
-    names = dict.fromkeys(name for raw, _ in rows for name in raw)
+    the order they first appear, from the (raw, filtered) readings of the M measurements (those
+    without a channel left out of its columns)."""
+    raws = [raw for raw, _ in rows]
     columns: dict[str, np.ndarray] = {}
-    for name in names:
-        columns[f"meas_{name}"] = np.asarray([raw[name] for raw, _ in rows if name in raw])
-        columns[f"filt_{name}"] = np.asarray([filtered[name] for raw, filtered in rows if name in raw])
+    for name in dict.fromkeys(chain.from_iterable(raws)):
+        reading = itemgetter(name)
+        try:  # the usual case: every measurement has every channel
+            raw, filtered = list(map(reading, raws)), [f[name] for _, f in rows]
+        except KeyError:
+            raw = [r[name] for r, _ in rows if name in r]
+            filtered = [f[name] for r, f in rows if name in r]
+        columns[f"meas_{name}"], columns[f"filt_{name}"] = np.asarray(raw), np.asarray(filtered)
     return columns
 
 

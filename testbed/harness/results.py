@@ -8,6 +8,7 @@ provenance (package versions, git commit), so any figure can be traced to the ru
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -95,7 +96,7 @@ class RunResult:
                 f"cannot save the result: folder {path.parent} does not exist; create it or choose another --out"
             )
         meta = json.dumps(self.meta(), indent=1)
-        np.savez_compressed(path, __meta__=np.array(meta), **self.series)
+        _savez_fast(path, {"__meta__": np.array(meta), **self.series})
         return path
 
     @classmethod
@@ -118,3 +119,13 @@ class RunResult:
             metrics={k: _metric_from_json(v) for k, v in meta["metrics"].items()},
             metadata=meta["metadata"],
         )
+
+
+def _savez_fast(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed(path, **arrays)`` at deflate level 1 instead of numpy's 6: the same
+    file format (``np.load`` reads it as it is), 0.13 s instead of 0.22 s for a 20 s flight's 5.4 MB
+    of series, 2 % larger (float series compress little at any level)."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as archive:
+        for name, value in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=True)  # as numpy's savez
