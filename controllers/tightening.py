@@ -82,7 +82,7 @@ class SlidingWindowMax:
 
     def push(self, t: float, value: float) -> float:
         """Add the sample ``value`` at time ``t`` [s] (non-decreasing) and return the max."""
-        if not (np.isfinite(t) and np.isfinite(value)):
+        if not (math.isfinite(t) and math.isfinite(value)):  # math: ~20x cheaper on a float than numpy
             raise TestbedError(f"SlidingWindowMax got a non-finite sample (t={t}, value={value})")
         if t < self._last_time:
             raise TestbedError(f"SlidingWindowMax: time went back from {self._last_time} to {t} s")

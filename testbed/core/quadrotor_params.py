@@ -7,6 +7,7 @@ Rotor layout (thesis (4.7)): rotor i sits at ``l (cos β s_x_i, sin β s_y_i)`` 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -162,23 +163,23 @@ class QuadrotorParams:
         l, b = self.arm_length, self.arm_angle
         return _read_only(np.stack([l * np.cos(b) * ROTOR_X_SIGNS, l * np.sin(b) * ROTOR_Y_SIGNS, np.zeros(4)], axis=1))
 
-    @property
+    @cached_property  # read at every new rotor command: computed once
     def rotor_speed_min(self) -> float:
-        return float(np.sqrt(self.thrust_min / self.thrust_coeff))
+        return math.sqrt(self.thrust_min / self.thrust_coeff)  # = float(np.sqrt(...)): IEEE sqrt either way
 
-    @property
+    @cached_property  # read at every new rotor command: computed once
     def rotor_speed_max(self) -> float:
         """ω_max = sqrt(u_max / c_t) [rad/s] (≈ 2372.6 for the defaults)."""
-        return float(np.sqrt(self.thrust_max / self.thrust_coeff))
+        return math.sqrt(self.thrust_max / self.thrust_coeff)  # = float(np.sqrt(...)): IEEE sqrt either way
 
     @property
     def hover_thrust(self) -> float:
         """Per-rotor thrust at hover without payload [N]."""
         return self.mass * GRAVITY / 4.0
 
-    @property
+    @cached_property  # read at every new rotor command: computed once
     def hover_rotor_speed(self) -> float:
-        return float(np.sqrt(self.hover_thrust / self.thrust_coeff))
+        return math.sqrt(self.hover_thrust / self.thrust_coeff)  # = float(np.sqrt(...)): IEEE sqrt either way
 
     @cached_property
     def G1(self) -> np.ndarray:

@@ -61,7 +61,10 @@ def validate_rotor_command(values: np.ndarray, params: QuadrotorParams, *, time:
         w = cmd.tolist()
         lo, hi = params.rotor_speed_min, params.rotor_speed_max
         tol = 1e-9 * hi
-        if min(w) >= lo - tol and max(w) <= hi + tol and all(math.isfinite(v) for v in w):
+        # a NaN or inf in w makes the sum non-finite (so does an overflow: the checks below report it)
+        if math.isfinite(w[0] + w[1] + w[2] + w[3]) and min(w) >= lo - tol and max(w) <= hi + tol:
+            if min(w) >= lo and max(w) <= hi:
+                return cmd.copy()
             return np.array([lo if v < lo else hi if v > hi else v for v in w])  # = np.clip(cmd, lo, hi)
     if cmd.shape != (4,):
         raise TestbedError(
