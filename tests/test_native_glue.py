@@ -223,3 +223,26 @@ def test_laws_numba_cannot_cache_still_compile_with_one_warning():
     assert hasattr(module.four_times, "overloads")  # numba's, not the Python function
     messages = [str(w.message) for w in caught if "cannot cache uncachable_laws" in str(w.message)]
     assert len(messages) == 1 and "NMPC_CODEGEN_CACHE" in messages[0]
+
+
+def test_a_wing_process_does_not_import_numba():
+    """numba's import and first cache load cost ~0.7 s of a process start: a process that flies the
+    wing (naming scenarios, building its controller and plant) must not pay them; a quadrotor
+    flight's reference does (its interpolation is a compiled law)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from testbed.app.controller_registry import make_controller\n"
+        "from testbed.harness.scenarios import get_scenario\n"
+        "sc = get_scenario('wing_gust_27'); make_controller('wing-nmpc', sc); sc.build('mujoco', seed=0)\n"
+        "print('numba' in sys.modules)\n"
+        "get_scenario('race1').build('mujoco', seed=0)[2].horizon(0.0, 0.05, 20)\n"
+        "print('numba' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=240, check=True,
+        cwd=str(Path(__file__).resolve().parents[1]),
+    )  # fmt: skip
+    assert out.stdout.split() == ["False", "True"]

@@ -24,7 +24,6 @@ import numpy as np
 
 from testbed.core import ReferencePoint, TestbedError
 from testbed.core.quadrotor_params import QuadrotorParams
-from testbed.harness.references import interpolation
 from testbed.harness.references.flatness import FlatState, flat_to_state
 
 log = logging.getLogger(__name__)
@@ -52,6 +51,20 @@ _VECTOR_FIELDS = {
     "thrust": 4,
 }
 _SCALAR_FIELDS = ("yaw", "yaw_rate", "yaw_acc")
+
+
+_INTERPOLATION = None
+
+
+def _law():
+    """:mod:`testbed.harness.references.interpolation`, imported at the first interpolation: its
+    compilation imports numba, which a process that only names scenarios (the wing's) never needs."""
+    global _INTERPOLATION
+    if _INTERPOLATION is None:
+        from testbed.harness.references import interpolation
+
+        _INTERPOLATION = interpolation
+    return _INTERPOLATION
 
 
 class InfeasibleReferenceError(TestbedError):
@@ -199,16 +212,16 @@ class Reference:
         times = np.ascontiguousarray(times, dtype=float)
         if not np.isfinite(times).all():
             raise TestbedError(f"Reference {self.name!r}: times must be finite, got {times[~np.isfinite(times)][:3]}")
-        return interpolation.grid_weights(times, float(self.t[0]), self.dt, self.t.size)
+        return _law().grid_weights(times, float(self.t[0]), self.dt, self.t.size)
 
     def _interp(self, arr: np.ndarray, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
         if arr.ndim == 1:
-            return interpolation.interpolate_rows(arr.reshape(-1, 1), i0, f)[:, 0]
-        return interpolation.interpolate_rows(arr, i0, f)
+            return _law().interpolate_rows(arr.reshape(-1, 1), i0, f)[:, 0]
+        return _law().interpolate_rows(arr, i0, f)
 
     def _quat(self, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
         q = self._interp(self.quaternion, i0, f)
-        interpolation.normalise_rows(q, 0, 4)
+        _law().normalise_rows(q, 0, 4)
         return q
 
     # --- queries ----------------------------------------------------------------------------
@@ -256,7 +269,7 @@ class Reference:
             raise TestbedError(f"Reference.horizon needs n >= 1 and a finite dt > 0, got n={n}, dt={dt}")
         if not math.isfinite(t0):
             raise TestbedError(f"Reference.horizon needs a finite start time t0 [s], got {t0}")
-        return interpolation.horizon(self._horizon_block, self._t_first, self._spacing, float(t0), float(dt), int(n))
+        return _law().horizon(self._horizon_block, self._t_first, self._spacing, float(t0), float(dt), int(n))
 
 
 # --- feasibility ------------------------------------------------------------------------------
