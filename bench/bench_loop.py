@@ -8,7 +8,8 @@ project's code carries no timer): ``mujoco.mj_step`` / ``mj_forward`` / ``mj_rne
 (with whatever passive callback the plant installed: its kind is printed), every casadi
 ``Function`` call and ``FunctionBuffer`` evaluation (the NMPC's SQP steps, HPIPM inside), and every
 ctypes function and numba-compiled function found on the controller and the sensor suite (the
-INDI tick, the sensor filter). The real-time factor comes from unwrapped flights; the wrapped flight's wall time beside
+INDI tick, the sensor filter, the warm start's shift) or named in :data:`MODULE_LAWS` (the
+reference's interpolation). The real-time factor comes from unwrapped flights; the wrapped flight's wall time beside
 it is the timers' own cost.
 
     .venv/bin/python bench/bench_loop.py [--baseline afecd8d] [--repeats 3] [--scenario race1] [--buckets]
@@ -53,6 +54,10 @@ BUCKETS = (
     ("testbed.harness.sensors", "SensorSuite", "tick", "sensors.tick (read_sensors, filter inside)"),
     ("testbed.harness.plants.quadrotor_mujoco", "MujocoQuadrotor", "read_sensors", "  plant.read_sensors"),
 )
+
+
+# numba-compiled laws the loop calls as module functions (timed as compiled calls, like the tick)
+MODULE_LAWS = (("testbed.harness.references.interpolation", "horizon"),)
 
 
 def _wrap_buckets(wrap) -> None:
@@ -132,10 +137,26 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
     simulate = loop.simulate
     seen_callback = {}
 
+    def wrap_module_laws() -> None:
+        """Compiled laws the loop calls as module functions rather than through an object: each
+        (module, name) below is a numba dispatcher that no other compiled function calls (so the
+        Python wrapper never reaches numba's typing); absent in older trees."""
+        import importlib
+
+        for module, name in MODULE_LAWS:
+            try:
+                mod = importlib.import_module(module)
+            except ImportError:
+                continue
+            law = getattr(mod, name, None)
+            if hasattr(law, "py_func") and hasattr(law, "overloads"):
+                setattr(mod, name, wrap(law, f"numba {module.rsplit('.', 1)[-1]}.{name}"))
+
     def simulate_timed(plant, sensors, ctrl, *args, **kwargs):
         if timed:
             wrap_ctypes(ctrl, "controller")
             wrap_ctypes(sensors, "sensors")
+            wrap_module_laws()
             import mujoco
 
             cb = mujoco.get_mjcb_passive() if hasattr(mujoco, "get_mjcb_passive") else None

@@ -103,6 +103,11 @@ class PlanShift:
         self._shifted = shift_law.shifted
         # (source indices and weights) per shift: a loop's elapsed times take a dozen float values
         self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        # compiled, or loaded from numba's cache (~0.04 s a process), now rather than in the loop's
+        # second solve: on a plan of unit quaternions (so no 0/0 where the law runs interpreted)
+        plan = np.zeros(nw)
+        plan[self._quat[:, 0]] = 1.0
+        self(plan, 0.5)
 
     def _weights_of(self, stages: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         weights = self._weights.get(stages)

@@ -130,6 +130,9 @@ class Reference:
         object.__setattr__(self, "_horizon_block", block)
         object.__setattr__(self, "_t_first", float(t[0]))
         object.__setattr__(self, "_spacing", self.dt)
+        # numba compiles the interpolation law, or loads it from its cache (~0.05 s a process), here
+        # rather than in the loop's first NMPC solve
+        self.horizon(self._t_first, self._spacing, 1)
 
     # --- construction -----------------------------------------------------------------------
     @classmethod
