@@ -12,6 +12,7 @@ from controllers.cascade_config import CascadeConfig
 from controllers.indi import (
     FilteredSignals,
     NmpcSetpoint,
+    laws,
 )
 from controllers.nmpc import NMPCSolution, QuadrotorNMPC
 from testbed.core import Measurement
@@ -100,6 +101,9 @@ class NmpcStage:
         self.solution: NMPCSolution | None = None
         self.t_solved = 0.0
         self.failures = 0
+        level = np.zeros(13)
+        level[6] = 1.0
+        laws.plan_setpoint(level, level, 0.5)  # compiled, or loaded from numba's cache, now: not in the loop
 
     def reset(self) -> None:
         self.solver.reset()
@@ -124,11 +128,12 @@ class NmpcStage:
         return sol
 
     def setpoint(self, t: float) -> NmpcSetpoint:
-        """u_0 and the plan's body rate and attitude at time t (linear between stages 0 and 1)."""
+        """u_0 and the plan's body rate and attitude at time t (linear between stages 0 and 1:
+        :func:`controllers.indi.laws.plan_setpoint`)."""
         sol = self.solution
         s = min(max((t - self.t_solved) / self._dt, 0.0), 1.0)
-        x = (1 - s) * sol.x_plan[0] + s * sol.x_plan[1]
-        return NmpcSetpoint(thrusts=sol.u_plan[0], rate=x[10:13], quat=_unit(x[6:10]))
+        rate, quat = laws.plan_setpoint(sol.x_plan[0], sol.x_plan[1], s)
+        return NmpcSetpoint(thrusts=sol.u_plan[0], rate=rate, quat=quat)
 
     def info(self, sol: NMPCSolution) -> dict:
         return {

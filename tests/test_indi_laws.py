@@ -248,3 +248,17 @@ def test_a_non_finite_previous_command_is_refused_before_committing_anything():
     )
     assert code == native.INVALID
     np.testing.assert_array_equal(tick.state, state)
+
+
+def test_the_plan_setpoint_is_numpys_interpolation_and_unit_attitude_to_the_bit():
+    """``(1 - s) x_0 + s x_1`` and ``q / sqrt(q . q)`` in numpy, the NMPC stage's setpoint before it
+    was a law: the same bits at interior fractions and at both ends; a degenerate attitude is NaN."""
+    rng = np.random.default_rng(8)
+    for s in (0.0, 0.08, 0.16, 0.5, 1.0):
+        x0, x1 = rng.normal(size=13), rng.normal(size=13)
+        x = (1 - s) * x0 + s * x1
+        rate, quat = laws.plan_setpoint(x0, x1, s)
+        np.testing.assert_array_equal(rate, x[10:13])
+        np.testing.assert_array_equal(quat, x[6:10] / math.sqrt(x[6:10].dot(x[6:10])))
+    zero = np.zeros(13)
+    assert np.isnan(laws.plan_setpoint(zero, zero, 0.3)[1]).all()

@@ -103,6 +103,17 @@ def unit_quaternion(q):
     return out
 
 
+def plan_setpoint(x0, x1, s):
+    """The NMPC plan's body rate (3,) [rad/s] and unit attitude (4,) at the fraction ``s`` in [0, 1]
+    of its first stage: ``x = (1 - s) x_0 + s x_1`` of the plan's states x_0, x_1 (13,) (layout
+    ``[ζ, v, q, Ω]``), its attitude made unit (:func:`unit_quaternion`)."""
+    g = 1.0 - s
+    x = np.empty(7)
+    for i in range(7):
+        x[i] = g * x0[6 + i] + s * x1[6 + i]
+    return x[4:7].copy(), unit_quaternion(x[0:4])
+
+
 def wrap_angle(a: float) -> float:
     """a wrapped to [-π, π) [rad]."""
     return (a + math.pi) % (2 * math.pi) - math.pi

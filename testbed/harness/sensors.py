@@ -165,10 +165,11 @@ class SensorSuite:
     def tick(self, step: int, read: Callable[[], Mapping[str, np.ndarray]]) -> Measurement | None:
         """The sensor schedule of one physics step, as the loop and the environments run it:
         sample the plant (``read()``, its ideal readings) if a channel samples now, and return
-        the measurement if one is due now (else None)."""
-        if self.needs_reading(step):
+        the measurement if one is due now (else None). (:meth:`needs_reading` and
+        :meth:`measurement_due`, inlined: this runs at every physics step.)"""
+        if step == 0 or self._sampling_at[step % self._cycle]:
             self.capture(step, read())
-        return self.measure(step) if self.measurement_due(step) else None
+        return self.measure(step) if step % self.period == 0 else None
 
     def measure(self, step: int) -> Measurement:
         """The measurement at physics step ``step`` (raw: sample-and-hold; filtered)."""
