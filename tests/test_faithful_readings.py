@@ -176,3 +176,9 @@ def test_the_defaults_are_the_faithful_readings():
     assert TABLE3_RESIDUE_BOUND == "off"
     controller = make_controller("tightly-coupled", get_scenario("race1"))
     assert controller.config == config
+
+
+def test_a_shift_of_an_all_zero_plan_gives_nan_quaternions_as_numpy_not_an_error():
+    layout = Layout.build(N)
+    xs = layout.unpack(PlanShift(layout)(np.zeros(layout.nw), 0.3))[0]
+    assert np.isnan(xs[:, 6:10]).all() and not np.isnan(np.delete(xs, np.s_[6:10], axis=1)).any()

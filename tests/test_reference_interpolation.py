@@ -73,3 +73,10 @@ def test_non_finite_times_are_refused(reference):
         reference.horizon(0.0, float("inf"), 20)
     with pytest.raises(TestbedError, match="times must be finite"):
         reference.states(np.array([0.1, np.nan]))
+
+
+def test_an_all_zero_quaternion_is_nan_as_numpys_0_over_0_not_an_error():
+    q = np.array([[0.0, 0.0, 0.0, 0.0, 5.0], [1.0, 2.0, 2.0, 4.0, 7.0]])
+    law.normalise_rows(q, 0, 4)
+    assert np.isnan(q[0, :4]).all() and q[0, 4] == 5.0
+    np.testing.assert_array_equal(q[1, :4], np.array([1.0, 2.0, 2.0, 4.0]) / 5.0)

@@ -26,7 +26,8 @@ def shifted(w, src0, g, src1, f, quat):
             s = s + out[quat[k, j]] * out[quat[k, j]]
         norm = math.sqrt(s)
         for j in range(quat.shape[1]):
-            out[quat[k, j]] = out[quat[k, j]] / norm
+            # numpy's 0 / 0 = NaN where numba would raise ZeroDivisionError: an all-zero quaternion is NaN
+            out[quat[k, j]] = out[quat[k, j]] / norm if norm != 0.0 else math.nan
     return out
 
 

@@ -63,7 +63,8 @@ def normalise_rows(q, first, width):
             s = s + q[k, j] * q[k, j]
         norm = math.sqrt(s)
         for j in range(first, first + width):
-            q[k, j] = q[k, j] / norm
+            # numpy's 0 / 0 = NaN where numba would raise ZeroDivisionError: an all-zero row is NaN
+            q[k, j] = q[k, j] / norm if norm != 0.0 else math.nan
 
 
 def horizon(block, t_first, spacing, t0, dt, n):
