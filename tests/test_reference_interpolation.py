@@ -73,6 +73,8 @@ def test_non_finite_times_are_refused(reference):
         reference.horizon(0.0, float("inf"), 20)
     with pytest.raises(TestbedError, match="times must be finite"):
         reference.states(np.array([0.1, np.nan]))
+    with pytest.raises(TestbedError, match="times must be 1-D"):
+        reference.states(np.zeros((2, 2)))
 
 
 def test_an_all_zero_quaternion_is_nan_as_numpys_0_over_0_not_an_error():

@@ -213,6 +213,8 @@ class Reference:
     def _weights(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower indices (M,) and interpolation fractions (M,) for ``times`` (clamped)."""
         times = np.ascontiguousarray(times, dtype=float)
+        if times.ndim != 1:
+            raise TestbedError(f"Reference {self.name!r}: times must be 1-D (M,), got shape {times.shape}")
         if not np.isfinite(times).all():
             raise TestbedError(f"Reference {self.name!r}: times must be finite, got {times[~np.isfinite(times)][:3]}")
         return _law().grid_weights(times, float(self.t[0]), self.dt, self.t.size)
