@@ -134,7 +134,7 @@ def test_render_from_a_fresh_shell_without_mujoco_gl(tmp_path):
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "TESTBED_GL_BACKEND")}
     out = tmp_path / "w.mp4"
     run = subprocess.run(
         [
@@ -228,3 +228,29 @@ class _FailingFrames:
 
     def close(self):
         pass
+
+
+def test_gl_loads_only_when_a_frame_is_rendered():
+    """A flight's process does not load PyOpenGL (~0.6 s of its start); the first renderer loads
+    the chosen backend and draws; a user's own MUJOCO_GL=disable stays a clear error."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from testbed.harness.scenarios import get_scenario\n"
+        "plant = get_scenario('hover_offset').build('mujoco', seed=0)[0]\n"
+        "print('OpenGL' in sys.modules)\n"
+        "from testbed.harness.render import make_renderer\n"
+        "with make_renderer(plant.model, width=64, height=48) as r:\n"
+        "    r.update_scene(plant.data)\n"
+        "    print('OpenGL' in sys.modules, int(r.render().max() > 0))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "TESTBED_GL_BACKEND"}
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300, check=True)
+    assert run.stdout.split() == ["False", "True", "1"]
+    off = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "MUJOCO_GL": "disable"}, capture_output=True, text=True, timeout=300
+    )
+    assert off.returncode != 0 and "no OpenGL for headless rendering (MUJOCO_GL=disable" in off.stderr

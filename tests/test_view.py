@@ -100,6 +100,7 @@ def _offscreen(record: dict, width: int, height: int, *, vehicle_at=None):
     import mujoco
 
     from testbed.harness.plants.cable_chain import quadrotor_plant
+    from testbed.harness.render import make_renderer
 
     scenario = get_scenario("hover_offset")
     puppet = quadrotor_plant(scenario.plant_params, scenario.model)
@@ -110,7 +111,7 @@ def _offscreen(record: dict, width: int, height: int, *, vehicle_at=None):
         puppet.set_state(state, time=record["time"])
         model = puppet.model
         model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
-        renderer = mujoco.Renderer(model, height=height, width=width)
+        renderer = make_renderer(model, width=width, height=height)
         camera = _camera(record)
         renderer.update_scene(puppet.data, camera)
         rgb = renderer.render().copy()

@@ -14,6 +14,7 @@ felt as an orange arrow above the vehicle (0.25 m per m/s, pointing downwind) an
 from __future__ import annotations
 
 import functools
+import importlib
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -75,11 +76,24 @@ def check_output_path(path: str | Path) -> Path:
     return path
 
 
+def gl_backend() -> str:
+    """The GL backend testbed chose (testbed/__init__), loaded into mujoco's renderer at the first
+    call: mujoco was imported with ``MUJOCO_GL=disable`` so that processes which never render do
+    not load PyOpenGL (~0.6 s). -> its name ("osmesa", "egl", ...)."""
+    from mujoco.rendering.classic import gl_context
+
+    backend = os.environ.get("TESTBED_GL_BACKEND", os.environ.get("MUJOCO_GL", ""))
+    if getattr(gl_context, "GLContext", None) is None and backend:  # imported with GL disabled
+        os.environ["MUJOCO_GL"] = backend
+        importlib.reload(gl_context)  # the module picks its backend from MUJOCO_GL as it runs
+    return backend
+
+
 def make_renderer(model, *, width: int, height: int):
     """A ``mujoco.Renderer``; a missing GL library is a clear error naming the package."""
     import mujoco
 
-    backend = os.environ.get("MUJOCO_GL", "")  # chosen in testbed/__init__ before mujoco loads
+    backend = gl_backend()
     if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
         model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
     try:
