@@ -61,9 +61,10 @@ def validate_rotor_command(values: np.ndarray, params: QuadrotorParams, *, time:
         w = cmd.tolist()
         lo, hi = params.rotor_speed_min, params.rotor_speed_max
         tol = 1e-9 * hi
+        w_min, w_max = min(w), max(w)
         # a NaN or inf in w makes the sum non-finite (so does an overflow: the checks below report it)
-        if math.isfinite(w[0] + w[1] + w[2] + w[3]) and min(w) >= lo - tol and max(w) <= hi + tol:
-            if min(w) >= lo and max(w) <= hi:
+        if math.isfinite(w[0] + w[1] + w[2] + w[3]) and w_min >= lo - tol and w_max <= hi + tol:
+            if w_min >= lo and w_max <= hi:
                 return cmd.copy()
             return np.array([lo if v < lo else hi if v > hi else v for v in w])  # = np.clip(cmd, lo, hi)
     if cmd.shape != (4,):
@@ -188,7 +189,9 @@ class MujocoQuadrotor:
 
     # --- the force model (runs at every integrator stage) ---------------------------------
     def _rotor_speeds(self, d: mujoco.MjData) -> np.ndarray:
-        return d.qvel[self._rotor_dofs] if self.config.rotor_bodies else d.act
+        """The actual rotor speeds (4,) [rad/s], a view of ``d``: the hinge velocities (dofs 6..9,
+        checked at construction) or the lag actuators' activations."""
+        return d.qvel[6:10] if self.config.rotor_bodies else d.act
 
     def _passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """This stage's forces into ``d.qfrc_passive``: the compiled model, else the casadi law,
@@ -246,8 +249,7 @@ class MujocoQuadrotor:
         """The state's parts as views of MjData's arrays, in the analytic layout (their memory is
         MjData's for its lifetime, so they are taken once: :attr:`state` is one concatenation)."""
         d = self.data
-        rotors = d.qvel[6:10] if self.config.rotor_bodies else d.act  # the hinges are dofs 6..9 (checked)
-        parts = [d.qpos[0:3], d.qvel[0:3], d.qpos[3:7], d.qvel[3:6], rotors]
+        parts = [d.qpos[0:3], d.qvel[0:3], d.qpos[3:7], d.qvel[3:6], self._rotor_speeds(d)]
         if self.config.slung_load:
             q0, v0 = int(self._load_qpos[0]), int(self._load_dofs[0])
             parts += [d.qpos[q0 : q0 + 3], d.qvel[v0 : v0 + 3]]
@@ -328,7 +330,7 @@ class MujocoQuadrotor:
         self._derived_stale = False
         sd = self.data.sensordata.copy()  # one copy; the readings are views of it, not of MjData
         readings = {name: sd[s] for name, s in self._sensor.items()}
-        readings["rotor_speed"] = self._state_parts[4].copy()  # the rotor speeds
+        readings["rotor_speed"] = self._rotor_speeds(self.data).copy()
         return readings
 
     def log_extras(self) -> dict[str, float]:

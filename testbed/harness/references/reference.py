@@ -217,7 +217,7 @@ class Reference:
             raise TestbedError(f"Reference {self.name!r}: times must be 1-D (M,), got shape {times.shape}")
         if not np.isfinite(times).all():
             raise TestbedError(f"Reference {self.name!r}: times must be finite, got {times[~np.isfinite(times)][:3]}")
-        return _law().grid_weights(times, float(self.t[0]), self.dt, self.t.size)
+        return _law().grid_weights(times, self._t_first, self._spacing, self.t.size)
 
     def _interp(self, arr: np.ndarray, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
         if arr.ndim == 1:
