@@ -138,3 +138,51 @@ def test_readings_of_any_shape_with_the_channel_size_are_taken_flat():
     a, b = flat.measure(0)["v"], shaped.measure(0)["v"]
     assert b.shape == (3,)
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("cutoff", [30.0, None])
+def test_tick_of_an_undelayed_suite_equals_capture_then_measure(cutoff):
+    """A suite whose channels are all read at the measurement rate without delay builds each
+    measurement in one pass (``tick``); it must be the measurement that ``capture`` then
+    ``measure`` give, to the bit: the same noise draws in the same channel order, noise before
+    bias, the same filter input. A swapped channel order, a draw skipped for a noise-free
+    channel, a bias added before the noise or a missed filter step would all show."""
+    cfg = SensorSuiteConfig(
+        (
+            ChannelSpec("a", 2, noise_std=(0.1, 0.3), bias=(0.5, -0.25)),
+            ChannelSpec("b", 1, bias=1e-3),
+            ChannelSpec("c", 3, noise_std=0.02),
+        ),
+        rate_hz=250.0,
+        filter_cutoff_hz=cutoff,
+    )
+
+    def ideal(k):
+        return {**_ideal(k), "c": np.array([1.0, -2.0, 0.1 * k]), "unused": np.zeros(2)}
+
+    fast, slow = (SensorSuite(cfg, physics_dt=0.002, rng=np.random.default_rng(7)) for _ in range(2))
+    assert fast._direct
+    ticked = [(k, m) for k in range(60) if (m := fast.tick(k, lambda k=k: ideal(k))) is not None]
+    two_calls = []
+    for k in range(60):
+        if slow.needs_reading(k):
+            slow.capture(k, ideal(k))
+        if slow.measurement_due(k):
+            two_calls.append((k, slow.measure(k)))
+    assert [k for k, _ in ticked] == [k for k, _ in two_calls] == list(range(0, 60, 2))
+    for (_, m), (_, n) in zip(ticked, two_calls):
+        assert m.time == n.time and list(m.raw) == list(n.raw) == ["a", "b", "c"]
+        for name in ("a", "b", "c"):
+            np.testing.assert_array_equal(m.raw[name], n.raw[name])
+            np.testing.assert_array_equal(m.filtered[name], n.filtered[name])
+
+
+def test_tick_of_an_undelayed_suite_takes_odd_readings_and_names_a_missing_channel():
+    """The one-pass measurement falls back to ``capture`` for what it does not handle: a (3, 1)
+    reading is taken flat, and a missing channel gets capture's error."""
+    cfg = SensorSuiteConfig((ChannelSpec("v", 3), ChannelSpec("w", 1)), rate_hz=500.0, filter_cutoff_hz=None)
+    suite = SensorSuite(cfg, physics_dt=0.002, rng=np.random.default_rng(0))
+    m = suite.tick(0, lambda: {"v": np.array([[1.0], [2.0], [3.0]]), "w": np.array([4.0])})
+    np.testing.assert_array_equal(m.raw["v"], [1.0, 2.0, 3.0])
+    with pytest.raises(TestbedError, match="no sensor channel 'w'"):
+        suite.tick(1, lambda: {"v": np.zeros(3)})

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 import numpy as np
 
@@ -124,6 +125,20 @@ class SensorSuite:
             tuple((name, ch) for name, ch in self._channels.items() if (phase + ch.delay) % ch.period == 0)
             for phase in range(cycle)
         ]
+        # Every channel sampled at the measurement rate without delay (the usual suite): each
+        # measurement is the reading just taken, so :meth:`tick` builds it in one pass
+        # (:meth:`_measure_now`) instead of storing and fetching each channel's sample.
+        self._direct = (
+            bool(self._channels)
+            and all(ch.delay == 0 and ch.period == self.period for ch in self._channels.values())
+            and type(self).capture is SensorSuite.capture
+            and type(self).measure is SensorSuite.measure
+        )
+        self._names = tuple(self._channels)
+        self._readings = itemgetter(*self._names) if len(self._names) > 1 else lambda ideal: (ideal[self._names[0]],)  # a tuple
+        self._shapes = tuple(ch.shape for ch in self._channels.values())
+        self._noisy = tuple((self._slices[name], ch) for name, ch in self._channels.items() if ch.noisy)
+        self._bias = np.concatenate([ch.bias for ch in self._channels.values()]) if self._channels else np.zeros(0)
 
     @property
     def channel_names(self) -> tuple[str, ...]:
@@ -167,9 +182,37 @@ class SensorSuite:
         sample the plant (``read()``, its ideal readings) if a channel samples now, and return
         the measurement if one is due now (else None). (:meth:`needs_reading` and
         :meth:`measurement_due`, inlined: this runs at every physics step.)"""
+        if self._direct:
+            return None if step % self.period else self._measure_now(step, read())
         if step == 0 or self._sampling_at[step % self._cycle]:
             self.capture(step, read())
         return self.measure(step) if step % self.period == 0 else None
+
+    def _measure_now(self, step: int, ideal: Mapping[str, np.ndarray]) -> Measurement:
+        """:meth:`capture` then :meth:`measure` at ``step``, for a suite whose every channel is read
+        now (``_direct``): the same arithmetic per element (reading + noise, then + bias) and the
+        same noise draws, channel by channel, on the stacked channels; the raw readings are views
+        of the stacked ones. Anything unusual (a missing channel, a shape to fix) takes the two
+        calls, which say what is wrong."""
+        try:
+            parts = self._readings(ideal)
+        except KeyError:
+            parts = None
+        if parts is None or tuple(map(np.shape, parts)) != self._shapes:
+            self.capture(step, ideal)
+            return self.measure(step)
+        stacked = np.concatenate(parts, dtype=float)
+        for sl, ch in self._noisy:
+            stacked[sl] += self._rng.normal(0.0, 1.0, ch.spec.dim) * ch.noise_std
+        stacked += self._bias
+        slices = self._slices
+        raw = {name: stacked[sl] for name, sl in slices.items()}
+        if self._filter is None:
+            return Measurement(time=step * self.physics_dt, raw=raw, filtered=raw)
+        filtered = self._filter(stacked)
+        return Measurement(
+            time=step * self.physics_dt, raw=raw, filtered={name: filtered[sl] for name, sl in slices.items()}
+        )
 
     def measure(self, step: int) -> Measurement:
         """The measurement at physics step ``step`` (raw: sample-and-hold; filtered)."""
