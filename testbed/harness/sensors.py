@@ -135,7 +135,8 @@ class SensorSuite:
             and type(self).measure is SensorSuite.measure
         )
         self._names = tuple(self._channels)
-        self._readings = itemgetter(*self._names) if len(self._names) > 1 else lambda ideal: (ideal[self._names[0]],)  # a tuple
+        # ideal readings -> the channels' readings, a tuple in channel order
+        self._readings = itemgetter(*self._names) if len(self._names) > 1 else lambda ideal: (ideal[self._names[0]],)
         self._shapes = tuple(ch.shape for ch in self._channels.values())
         self._noisy = tuple((self._slices[name], ch) for name, ch in self._channels.items() if ch.noisy)
         self._bias = np.concatenate([ch.bias for ch in self._channels.values()]) if self._channels else np.zeros(0)
