@@ -273,8 +273,11 @@ class RotorAllocator:
     def saturation(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which rotor commands ω (4,) [rad/s] sit on the speed bounds (within 1e-9 of the upper
         one): (at the lower bound, at the upper bound), each (4,) bool."""
-        tol = 1e-9 * self._w_hi
-        return omega <= self._w_lo + tol, omega >= self._w_hi - tol
+        return laws.rotor_on_bounds(np.ascontiguousarray(omega, dtype=float), self._w_lo, self._w_hi)
+
+    def saturated(self, omega: np.ndarray) -> float:
+        """1.0 where some rotor command ω (4,) [rad/s] sits on a speed bound (:meth:`saturation`)."""
+        return laws.rotor_saturated(np.ascontiguousarray(omega, dtype=float), self._w_lo, self._w_hi)
 
     def _result(self, omega, target, w_prev, *, status, path, iterations, t0) -> AllocationResult:
         wrench = self.predicted_wrench(omega=omega, omega_prev=w_prev)

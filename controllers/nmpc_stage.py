@@ -130,10 +130,16 @@ class NmpcStage:
     def setpoint(self, t: float) -> NmpcSetpoint:
         """u_0 and the plan's body rate and attitude at time t (linear between stages 0 and 1:
         :func:`controllers.indi.laws.plan_setpoint`)."""
+        thrusts, x0, x1, s = self.plan_point(t)
+        rate, quat = laws.plan_setpoint(x0, x1, s)
+        return NmpcSetpoint(thrusts=thrusts, rate=rate, quat=quat)
+
+    def plan_point(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """What the setpoint at time t is made of: u_0 (4,) [N], the plan's states x_0, x_1 (13,)
+        and the fraction s in [0, 1] of its first stage elapsed since the solve."""
         sol = self.solution
-        s = min(max((t - self.t_solved) / self._dt, 0.0), 1.0)
-        rate, quat = laws.plan_setpoint(sol.x_plan[0], sol.x_plan[1], s)
-        return NmpcSetpoint(thrusts=sol.u_plan[0], rate=rate, quat=quat)
+        x_plan = sol.x_plan
+        return sol.u_plan[0], x_plan[0], x_plan[1], min(max((t - self.t_solved) / self._dt, 0.0), 1.0)
 
     def info(self, sol: NMPCSolution) -> dict:
         return {

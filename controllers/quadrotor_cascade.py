@@ -126,9 +126,9 @@ class _IndiCascade:
             if info:  # an NMPC solve between INDI samples: report it, keep the held command
                 self._command = Command(self._command.values, info)
             return self._command
-        setpoint = self.nmpc.setpoint(t)
-        step = None if self.native is None else self._indi_native(t, measurement, setpoint)
+        step = None if self.native is None else self._indi_sample(t, measurement)
         if step is None:
+            setpoint = self.nmpc.setpoint(t)
             self._native_to_python()
             step = self._indi_python(t, measurement, setpoint)
             self._python_to_native()
@@ -151,14 +151,24 @@ class _IndiCascade:
         info.update(self._after_allocation(t, cmd, alloc, setpoint))
         return alloc.omega, info
 
+    def _indi_sample(self, t: float, measurement: Measurement) -> tuple[np.ndarray, dict] | None:
+        """The INDI sample at time t with the NMPC plan's setpoint, in one compiled call
+        (:meth:`controllers.indi.native.NativeTick.sample`); None where the API path must run it
+        (an invalid input: it raises or holds as it always did). The flights' path; the same
+        sample as :meth:`_indi_native` given ``self.nmpc.setpoint(t)``."""
+        f = measurement.filtered
+        thrusts, x0, x1, s = self.nmpc.plan_point(t)
+        code = self.native.sample(f["accelerometer"], f["gyro"], f["rotor_speed"], f["attitude"], thrusts, x0, x1, s)
+        return None if code == native.INVALID else self._native_outputs(t, code, thrusts)
+
     def _indi_native(
         self, t: float, measurement: Measurement, setpoint: NmpcSetpoint
     ) -> tuple[np.ndarray, dict] | None:
-        """The same sample in one compiled call (:mod:`controllers.indi.native`); None where the
-        API path must run it (an invalid input: it raises or holds as it always did)."""
+        """The same sample in one compiled call (:mod:`controllers.indi.native`) on a given
+        setpoint; None where the API path must run it (an invalid input: it raises or holds as
+        it always did)."""
         f = measurement.filtered
-        nt = self.native
-        code = nt.step(
+        code = self.native.step(
             specific_force=f["accelerometer"],
             rate=f["gyro"],
             rotor_speed=f["rotor_speed"],
@@ -169,6 +179,15 @@ class _IndiCascade:
         )
         if code == native.INVALID:
             return None
+        if code == native.OK:
+            self.native.outputs[native.Y["saturated"]] = self._saturated(self.native.outputs[native.Y["omega"]])
+        return self._native_outputs(t, code, setpoint.thrusts)
+
+    def _native_outputs(self, t: float, code: int, thrusts_nmpc: np.ndarray) -> tuple[np.ndarray, dict]:
+        """(ω_c, info) of the compiled sample that returned ``code`` (OK or SATURATED, its outputs
+        in the tick's arrays) on the NMPC thrusts u_0 (4,) [N]; on SATURATED the allocation's
+        saturated path runs here."""
+        nt = self.native
         y, Y = nt.outputs, native.Y
         v = y.tolist()  # the scalar outputs as Python floats in one call (the values float(y[i]) gives)
         torque_ext, torque_nmpc = y[Y["torque_ext"]].copy(), y[Y["torque_nmpc"]].copy()
@@ -183,16 +202,17 @@ class _IndiCascade:
                 torque_alloc=alloc.wrench[1:4],
                 torque_nmpc=torque_nmpc,
             )
-            u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=setpoint.thrusts)
+            u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=thrusts_nmpc)
+            saturated = self._saturated(omega)
         else:
             omega = y[Y["omega"]].copy()
-            tau_res, u_res = v[Y["tau_res"]], v[Y["u_res"]]
+            tau_res, u_res, saturated = v[Y["tau_res"]], v[Y["u_res"]], v[Y["saturated"]]
         info = {
             "thrust_cmd": v[Y["thrust"]],
             "thrust_nmpc": v[Y["thrust_nmpc"]],
             "force_ext": y[Y["force_ext"]].copy(),
             "torque_ext": torque_ext,
-            "alloc_saturated": self._saturated(omega),
+            "alloc_saturated": saturated,
         }
         triggered = bool(v[Y["triggered"]]) if self._tilt_prioritised else None
         info.update(self._residue_info(t, tau_res, u_res, triggered))
@@ -200,8 +220,7 @@ class _IndiCascade:
 
     def _saturated(self, omega: np.ndarray) -> float:
         """1.0 where a rotor command sits on a speed bound (the allocation's ``n_saturated > 0``)."""
-        low, high = self.allocator.saturation(omega)
-        return float(True in low.tolist() or True in high.tolist())  # = low.any() or high.any(), ~3 us less
+        return self.allocator.saturated(omega)
 
     def _native_to_python(self) -> None:
         """Hand the fused tick's state to the API objects (before an API-path sample)."""

@@ -201,7 +201,7 @@ def test_the_flat_layouts_tile_their_arrays():
     assert tiles(native.X.values(), laws.X_SIZE)
     assert tiles(native.Y.values(), laws.Y_SIZE)
     assert tiles([native.S_HAVE_W, native.S_W, native.S_HAVE_G, native.S_G, native.S_CMD], laws.S_SIZE)
-    assert (laws.S_SIZE, laws.X_SIZE, laws.Y_SIZE) == (13, 25, 30)
+    assert (laws.S_SIZE, laws.X_SIZE, laws.Y_SIZE) == (13, 25, 31)
 
 
 def test_laws_numba_cannot_cache_still_compile_with_one_warning():

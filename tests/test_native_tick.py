@@ -163,3 +163,74 @@ def test_invalid_inputs_fall_back_to_the_python_path_and_raise_as_before():
 def test_disabled_by_environment(monkeypatch):
     monkeypatch.setenv("TESTBED_NATIVE_TICK", "0")
     assert TightlyCoupledController().native is None
+
+
+def _fused_and_separate(ctrl, t, measurement, setpoint_of_plan, fused_sample=None):
+    """The flights' sample (:meth:`_indi_sample`, the setpoint taken from the plan inside the
+    compiled call) and :meth:`_indi_native` on ``setpoint_of_plan()`` from the same state."""
+    snap = (ctrl.native.state.copy(), ctrl.allocator.omega_prev, copy.deepcopy(getattr(ctrl, "tightener", None)))
+    separate = ctrl._indi_native(t, measurement, setpoint_of_plan())
+    ctrl.native.state[:] = snap[0]
+    ctrl.allocator.reset(omega_prev=snap[1])
+    if snap[2] is not None:
+        ctrl.tightener = snap[2]
+    return (fused_sample or ctrl._indi_sample)(t, measurement), separate
+
+
+@pytest.mark.parametrize("cls", [TightlyCoupledController, LooselyCoupledController])
+def test_the_fused_sample_equals_the_tick_on_the_plans_setpoint(cls):
+    """``_indi_sample`` (the setpoint of the plan and the tick in one compiled call, with the
+    saturation flag) against ``_indi_native`` given ``NmpcStage.setpoint``: equal to the bit on
+    random plans, fractions of the stage and states that reach the saturated path and the flips.
+    A fused setpoint that took the wrong plan row, fraction or quaternion, or a saturation flag
+    read off the wrong slot, would differ."""
+    rng = np.random.default_rng(5)
+    ctrl = cls()
+    compared: set[str] = set()
+    codes = []
+    for _ in range(300):
+        measurement, setpoint = _random_sample(rng)
+        plan = np.zeros((2, 13))
+        plan[:, 6:10] = rng.normal(0, 1, (2, 4))
+        plan[:, 10:13] = rng.normal(0, 3, (2, 3))
+        s = float(rng.choice([0.0, 1.0, rng.uniform()]))
+        ctrl.nmpc.solution = type("Plan", (), {"x_plan": plan, "u_plan": setpoint.thrusts[None, :]})()
+        ctrl.nmpc.t_solved = 0.0
+        t = s * ctrl.nmpc._dt
+        if hasattr(ctrl, "tightener"):
+            ctrl.tightener.reset()  # each case starts at t in [0, one stage]
+        f = measurement.filtered
+        ctrl.native.seed(
+            rotor_speed=f["rotor_speed"] + rng.normal(0, 50, 4),
+            rate=f["gyro"] + rng.normal(0, 0.5, 3),
+            omega_prev=np.clip(f["rotor_speed"] + rng.normal(0, 100, 4), 0, ctrl.params.rotor_speed_max),
+        )
+        fused, separate = _fused_and_separate(ctrl, t, measurement, lambda t=t: ctrl.nmpc.setpoint(t))
+        codes.append(ctrl.native.step_code)
+        assert (fused is None) == (separate is None)
+        if fused is not None:
+            _compare(compared, fused, separate)
+    assert {native.OK, native.SATURATED} <= set(codes)
+    assert "alloc_saturated" in compared
+
+
+def test_the_flight_runs_the_fused_sample():
+    """A tightly coupled RACE1 flight takes every INDI sample through ``_indi_sample`` (no API-path
+    sample, no separate setpoint), and each equals ``_indi_native`` on ``NmpcStage.setpoint``."""
+    sc = dataclasses.replace(get_scenario("race1"), duration=1.0)
+    ctrl = TightlyCoupledController(sc.controller_params)
+    fused_sample = ctrl._indi_sample
+    compared: set[str] = set()
+    calls = []
+
+    def checked(t, measurement):
+        fused, separate = _fused_and_separate(ctrl, t, measurement, lambda: ctrl.nmpc.setpoint(t), fused_sample)
+        calls.append(t)
+        _compare(compared, fused, separate)
+        return fused
+
+    ctrl._indi_sample = checked
+    ctrl._indi_python = lambda *a: pytest.fail("an INDI sample took the API path")
+    result = run_scenario(sc, ctrl, plant="mujoco", seed=0)
+    assert result.status.name == "FINISHED" and len(calls) == 251
+    assert {"omega", "tau_res", "u_res", "alloc_saturated"} <= compared

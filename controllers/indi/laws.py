@@ -416,7 +416,8 @@ def input_residue(thrusts_cmd, thrusts_nmpc) -> float:
 S_HAVE_W, S_W, S_HAVE_G, S_G, S_CMD, S_SIZE = 0, 1, 5, 6, 9, 13
 X_SF, X_RATE, X_ROTOR, X_QUAT, X_U0, X_SPRATE, X_SPQUAT, X_SIZE = 0, 3, 6, 10, 14, 18, 21, 25
 Y_THRUST, Y_TORQUE, Y_THRUST_NMPC, Y_TORQUE_NMPC, Y_FORCE_EXT, Y_TORQUE_EXT = 0, 1, 4, 5, 8, 11
-Y_TRIGGERED, Y_OMEGA, Y_THRUSTS, Y_WRENCH, Y_TAU_RES, Y_U_RES, Y_ITER, Y_SIZE = 14, 15, 19, 23, 27, 28, 29, 30
+Y_TRIGGERED, Y_OMEGA, Y_THRUSTS, Y_WRENCH, Y_TAU_RES, Y_U_RES, Y_ITER = 14, 15, 19, 23, 27, 28, 29
+Y_SATURATED, Y_SIZE = 30, 31  # Y_SATURATED: written by indi_sample only
 
 
 def indi_tick(P, S, X, Y) -> int:
@@ -504,6 +505,49 @@ def indi_tick(P, S, X, Y) -> int:
     Y[Y_U_RES] = input_residue(Y[Y_THRUSTS : Y_THRUSTS + 4], u0)
     Y[Y_ITER] = iterations
     return TICK_OK
+
+
+def rotor_on_bounds(omega, w_min, w_max):
+    """Which rotor commands ω (4,) [rad/s] sit on the speed bounds ``[w_min, w_max]``, within
+    1e-9 w_max: (at the lower bound, at the upper bound), each (4,) bool."""
+    tol = 1e-9 * w_max
+    low, high = np.empty(4, dtype=np.bool_), np.empty(4, dtype=np.bool_)
+    for i in range(4):
+        low[i] = omega[i] <= w_min + tol
+        high[i] = omega[i] >= w_max - tol
+    return low, high
+
+
+def rotor_saturated(omega, w_min, w_max) -> float:
+    """1.0 where some rotor command ω (4,) sits on a speed bound (:func:`rotor_on_bounds`), else 0.0."""
+    low, high = rotor_on_bounds(omega, w_min, w_max)
+    for i in range(4):
+        if low[i] or high[i]:
+            return 1.0
+    return 0.0
+
+
+def indi_sample(P, S, X, Y, specific_force, rate, rotor_speed, quat, thrusts, plan0, plan1, s) -> int:
+    """:func:`indi_tick` on the filtered signals f_B, Ω_f (3,), ω_f, q_f (4,) and the NMPC's plan:
+    u_0 ``thrusts`` (4,) [N] and the setpoint :func:`plan_setpoint` of its states ``plan0``,
+    ``plan1`` (13,) at the fraction ``s`` of its first stage, all written into X first (one
+    compiled call for what the cascade's INDI sample needs). On the tick's exact path it also
+    writes Y_SATURATED (:func:`rotor_saturated` of the command). -> the tick's return code."""
+    for i in range(3):
+        X[X_SF + i] = specific_force[i]
+        X[X_RATE + i] = rate[i]
+    for i in range(4):
+        X[X_ROTOR + i] = rotor_speed[i]
+        X[X_QUAT + i] = quat[i]
+        X[X_U0 + i] = thrusts[i]
+    setpoint_rate, setpoint_quat = plan_setpoint(plan0, plan1, s)
+    X[X_SPRATE : X_SPRATE + 3] = setpoint_rate
+    X[X_SPQUAT : X_SPQUAT + 4] = setpoint_quat
+    code = indi_tick(P, S, X, Y)
+    if code == TICK_OK:
+        p = P[0]
+        Y[Y_SATURATED] = rotor_saturated(Y[Y_OMEGA : Y_OMEGA + 4], p["w_min"], p["w_max"])
+    return code
 
 
 # numba compiles every function above in place (lazily, at its first call): the names then hold

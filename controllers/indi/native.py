@@ -42,7 +42,7 @@ Y = {
     "torque_ext": slice(laws.Y_TORQUE_EXT, laws.Y_TORQUE_EXT + 3), "triggered": laws.Y_TRIGGERED,
     "omega": slice(laws.Y_OMEGA, laws.Y_OMEGA + 4), "thrusts": slice(laws.Y_THRUSTS, laws.Y_THRUSTS + 4),
     "wrench": slice(laws.Y_WRENCH, laws.Y_WRENCH + 4), "tau_res": laws.Y_TAU_RES, "u_res": laws.Y_U_RES,
-    "iter": laws.Y_ITER,
+    "iter": laws.Y_ITER, "saturated": laws.Y_SATURATED,
 }  # fmt: skip  # output layout, by name
 
 PARAMETERS = np.dtype(
@@ -112,6 +112,7 @@ class NativeTick:
 
     def __init__(self, parameters: np.ndarray) -> None:
         self._fn = laws.indi_tick
+        self._sample = laws.indi_sample
         self.parameters = parameters
         self.state = np.zeros(S_SIZE)
         self.inputs = np.zeros(X_SIZE)
@@ -123,6 +124,11 @@ class NativeTick:
         scratch = np.zeros(X_SIZE)
         scratch[laws.X_QUAT] = scratch[laws.X_SPQUAT] = 1.0
         self._fn(parameters, np.zeros(S_SIZE), scratch, np.zeros(Y_SIZE))
+        level = np.zeros(13)
+        level[6] = 1.0
+        three, four = np.zeros(3), np.zeros(4)
+        self._sample(parameters, np.zeros(S_SIZE), scratch, np.zeros(Y_SIZE), three, three, four, level[6:10], four,
+                     level, level, 0.5)  # fmt: skip
 
     @classmethod
     def build(cls, params: QuadrotorParams, **kwargs) -> NativeTick | None:
@@ -154,4 +160,15 @@ class NativeTick:
         x[X["SPRATE"]] = setpoint_rate
         x[X["SPQUAT"]] = setpoint_quat
         self.step_code = self._fn(self.parameters, self.state, x, self.outputs)
+        return self.step_code
+
+    def sample(self, specific_force, rate, rotor_speed, quat, thrusts, plan0, plan1, s: float) -> int:
+        """:meth:`step` with the setpoint taken from the NMPC's plan in the same compiled call
+        (:func:`controllers.indi.laws.indi_sample`): the filtered f_B, Ω_f (3,), ω_f, q_f (4,), u_0
+        (4,) [N], the plan's first two states (13,) and the fraction ``s`` in [0, 1] of its first
+        stage; float64 vectors. Also writes ``outputs[Y["saturated"]]`` where the code is OK."""
+        self.step_code = self._sample(
+            self.parameters, self.state, self.inputs, self.outputs, specific_force, rate, rotor_speed, quat, thrusts,
+            plan0, plan1, s,
+        )  # fmt: skip
         return self.step_code
