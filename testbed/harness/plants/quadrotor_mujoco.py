@@ -150,6 +150,10 @@ class MujocoQuadrotor:
             ):
                 raise AssertionError("the payload's slide joints must be three consecutive dofs and qpos entries")
         self._state_parts = self._views_of_state()
+        # views of MjData for the step's checks, its command and the sensor readings (each MjData
+        # attribute read makes a new array object)
+        self._qvel6, self._ctrl, self._sensordata = self.data.qvel[0:6], self.data.ctrl, self.data.sensordata
+        self._rotor_view = self._rotor_speeds(self.data)
         self.cable_tension = 0.0
         self._derived_stale = False  # after mj_step: ten_length, cable_tension are the last RK4 stage's
         self._warnings_seen = 0
@@ -294,19 +298,19 @@ class MujocoQuadrotor:
         if command is not self._last_command:  # the loop holds one Command between updates
             self._command = validate_rotor_command(command.values, self.params, time=d.time)
             self._last_command = command
-            d.ctrl[:] = self._command
+            self._ctrl[:] = self._command
         mujoco.mj_step(self.model, d)
         self._derived_stale = True
         self._check(d)
 
     def _check(self, d: mujoco.MjData) -> None:
         # Python floats: each numpy call on these 3-vectors costs more than the arithmetic
-        vx, vy, vz, wx, wy, wz = d.qvel[0:6].tolist()
+        vx, vy, vz, wx, wy, wz = self._qvel6.tolist()
         # NaN propagates into the comparisons, which are then false
         if not (vx * vx + vy * vy + vz * vz < MAX_SPEED**2 and wx * wx + wy * wy + wz * wz < MAX_BODY_RATE**2):
             self._raise_bad_state(d)
         floor = self._floor
-        if floor is not None and d.qpos[2] < floor:
+        if floor is not None and self._state_parts[0][2] < floor:  # z, the position's view
             raise SimulationEnded(ExitStatus.CRASHED, f"vehicle reached the floor (z = {d.qpos[2]:.3f} m)", time=d.time)
         if floor is not None and self._load_qpos is not None and d.qpos[self._load_qpos[2]] < floor:
             raise SimulationEnded(ExitStatus.CRASHED, "payload reached the floor", time=d.time)
@@ -328,9 +332,9 @@ class MujocoQuadrotor:
         speeds [rad/s]."""
         mujoco.mj_forward(self.model, self.data)  # sensordata after mj_step lag by one step
         self._derived_stale = False
-        sd = self.data.sensordata.copy()  # one copy; the readings are views of it, not of MjData
+        sd = self._sensordata.copy()  # one copy; the readings are views of it, not of MjData
         readings = {name: sd[s] for name, s in self._sensor.items()}
-        readings["rotor_speed"] = self._rotor_speeds(self.data).copy()
+        readings["rotor_speed"] = self._rotor_view.copy()
         return readings
 
     def log_extras(self) -> dict[str, float]:
