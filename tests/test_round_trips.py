@@ -95,25 +95,46 @@ def test_report_only_rebuilds_the_table_from_the_store_without_running(tmp_path,
     assert len(list(store.runs_dir.glob("*.npz"))) == 3  # nothing was run
 
 
+# Where the shipped track was made by other (or unrecorded) numpy/scipy versions, the optimisers
+# behind it (L-BFGS-B on the path, least-squares splines on the speed) stop at other last digits
+# (scipy 1.15 rewrote L-BFGS-B): the regenerated track must then be the same track for a flight,
+# not the same bits. Same track: positions within 1 cm and velocities within 1 cm/s (an order
+# below the 0.1-0.5 m tracking errors the tables print to 3 digits), the track's scalars (peak
+# and mean speed, lap time, gate times) within 1e-4 relative (the generator's own speed target
+# is met to 1e-2). A changed gate, speed target or time scale moves them by far more.
+SAME_TRACK_POSITION, SAME_TRACK_VELOCITY, SAME_TRACK_SCALARS = 0.01, 0.01, 1e-4  # m, m/s, relative
+
+
 def _check_regenerated(name, tmp_path):
     csv, side = write_race(generate_race(name), directory=tmp_path)
+    header = csv.read_text().splitlines()[0].split(",")
     new = np.loadtxt(csv, delimiter=",", skiprows=1)
     old = np.loadtxt(DATA_DIR / f"{name}.csv", delimiter=",", skiprows=1)
     assert new.shape == old.shape
-    scale = np.maximum(np.abs(old).max(axis=0), 1.0)
-    worst = (np.abs(new - old) / scale).max(axis=0)
     shipped = json.loads((DATA_DIR / f"{name}.json").read_text())
     made = json.loads(side.read_text())
     versions = f"shipped with {shipped.get('generated_with', 'unrecorded versions')}, now {made['generated_with']}"
-    assert (worst <= 1e-9).all(), (versions, dict(zip(range(new.shape[1]), worst)))
+    if shipped.get("generated_with") == made["generated_with"]:  # the same optimisers: the same numbers
+        scale = np.maximum(np.abs(old).max(axis=0), 1.0)
+        worst = (np.abs(new - old) / scale).max(axis=0)
+        assert (worst <= 1e-9).all(), (versions, dict(zip(header, worst)))
+        rel, keys_exact = 1e-9, True
+    else:
+        gap = dict(zip(header, np.abs(new - old).max(axis=0)))
+        for axes, bound in (("xyz", SAME_TRACK_POSITION), (("vx", "vy", "vz"), SAME_TRACK_VELOCITY)):
+            for axis in axes:
+                assert gap[axis] <= bound, (versions, axis, gap[axis])
+        np.testing.assert_array_equal(new[:, 0], old[:, 0])  # the same time grid
+        rel, keys_exact = SAME_TRACK_SCALARS, False
     for key, value in made.items():
         if isinstance(value, float):
-            assert value == pytest.approx(shipped[key], rel=1e-9, abs=1e-12), (key, versions)
-        elif key not in ("feasibility_at_2ms", "generated_with"):
+            assert value == pytest.approx(shipped[key], rel=rel, abs=1e-12), (key, versions)
+        elif key == "gate_times":
+            np.testing.assert_allclose(value, shipped[key], rtol=rel, err_msg=versions)
+        elif key not in ("feasibility_at_2ms", "generated_with") and (keys_exact or key in ("gates", "start", "laps")):
             assert value == shipped[key], (key, versions)
 
 
-# Slow (make test-slow): RACE1 alone takes 6 s on a free core, but the generator's optimisers took
 # 206 s with both cores loaded, more than make test's whole budget; RACE2 65 s, RACE3 12 s.
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["race1", "race2", "race3"])
