@@ -216,6 +216,55 @@ def test_caller_bugs_raise_testbed_error(bad, match):
         nmpc.solve(args["x0"], args["x_ref"], args["u_ref"], **kwargs)
 
 
+def _input_cases(rng):
+    """Valid inputs of every accepted shape, and each kind of fault at a random element."""
+    valid = []
+    for lo_shape, hi_shape in (((4,), (4,)), ((N, 4), (N, 4)), ((4,), (N, 4)), ((N, 4), (4,))):
+        lo = rng.uniform(0.0, 2.0, lo_shape)
+        hi = lo + rng.uniform(0.0, 3.0, lo_shape) if lo_shape == hi_shape else np.full(hi_shape, 6.0)
+        valid.append(dict(rate_bound=rng.uniform(0, 15, N), u_bounds=(lo, hi)))
+    valid += [dict(rate_bound=None, u_bounds=None), dict(rate_bound=np.zeros(N), u_bounds=(np.zeros(4), np.zeros(4)))]
+    faults = []
+    for value in (np.nan, np.inf, -np.inf):
+        for name in ("x_ref", "u_ref", "rate_bound", "lo", "hi"):
+            case = dict(rate_bound=np.full(N, 10.0), u_bounds=(np.zeros((N, 4)), np.full((N, 4), 6.0)))
+            arrays = {"x_ref": X_REF.copy(), "u_ref": U_REF.copy(), "rate_bound": case["rate_bound"],
+                      "lo": case["u_bounds"][0], "hi": case["u_bounds"][1]}  # fmt: skip
+            target = arrays[name]
+            target[np.unravel_index(rng.integers(target.size), target.shape)] = value
+            faults.append(dict(x_ref=arrays["x_ref"], u_ref=arrays["u_ref"], **case))
+    negative = np.full(N, 10.0)
+    negative[rng.integers(N)] = -1e-12
+    faults.append(dict(rate_bound=negative, u_bounds=None))
+    for lo_shape in ((4,), (N, 4)):
+        lo, hi = np.zeros(lo_shape), np.full((N, 4), 6.0)
+        hi[rng.integers(N), rng.integers(4)] = -1e-9  # below u_lo at one stage and rotor
+        faults.append(dict(rate_bound=None, u_bounds=(lo, hi)))
+    return valid, faults
+
+
+def test_the_compiled_input_check_accepts_and_refuses_what_the_element_checks_do(monkeypatch):
+    """``_check``'s one compiled pass (the usual call) against its element checks: the same arrays
+    back for valid inputs of every accepted shape; every fault (NaN, inf, a negative rate bound,
+    u_lo > u_hi at one stage of mixed shapes) refused by both, the element checks naming it. A
+    compiled pass that skipped a row, the last stage or a bound, or let a NaN through a
+    comparison, would accept what the element checks refuse."""
+    nmpc = QuadrotorNMPC(PARAMS)
+    valid, faults = _input_cases(np.random.default_rng(11))
+    for case in valid:
+        fast = nmpc._checked_arrays(OFFSET, X_REF, U_REF, case["rate_bound"], case["u_bounds"])
+        assert fast is not None
+        with monkeypatch.context() as m:
+            m.setattr(nmpc, "_checked_arrays", lambda *a: None)
+            slow = nmpc._check(OFFSET, X_REF, U_REF, case["rate_bound"], case["u_bounds"])
+        assert all(a is b for a, b in zip(fast, slow)), case
+    for case in faults:
+        x_ref, u_ref = case.get("x_ref", X_REF), case.get("u_ref", U_REF)
+        assert nmpc._checked_arrays(OFFSET, x_ref, u_ref, case["rate_bound"], case["u_bounds"]) is None
+        with pytest.raises(TestbedError, match="NaN or inf|must be >= 0|u_lo > u_hi"):
+            nmpc._check(OFFSET, x_ref, u_ref, case["rate_bound"], case["u_bounds"])
+
+
 def test_yaw_reference_uses_quaternion_error(converged):
     """A 90 deg heading step turns the vehicle the short way, w component unweighted."""
     x_ref = X_REF.copy()

@@ -208,6 +208,12 @@ class NMPCSolverBase(WarmStartSolver):
         self._u_lo = np.full((n, NU), lo)
         self._u_hi = np.full((n, NU), hi)
         self._rate = np.full(n, config.default_rate_bound(params))
+        from controllers.nmpc import input_checks  # here: the wing's solvers import this module, not numba
+
+        self._inputs_valid = input_checks.references_and_bounds_valid
+        # compiled, or loaded from numba's cache, now rather than in the loop's first solve
+        self._inputs_valid(np.zeros((n + 1, NX)), self._u_lo, self._rate, self._u_lo, self._u_hi)
+        self._inputs_valid(np.zeros((n + 1, NX)), self._u_lo, self._rate, self._u_lo[:1], self._u_hi[:1])
 
     def solve(
         self,
@@ -316,6 +322,9 @@ class NMPCSolverBase(WarmStartSolver):
         """The inputs as float arrays, checked (:class:`TestbedError` names the bad one). The rate
         bound comes back (N,); u_lo and u_hi (N, 4), or (4,) where given so (broadcast over the
         stages by whoever uses them: no copy per solve)."""
+        checked = self._checked_arrays(x0, x_ref, u_ref, rate_bound, u_bounds)
+        if checked is not None:  # the usual call
+            return checked
         n = self.steps
         x0 = _array("x0", x0, (NX,), allow_nan=True)
         x_ref = _array("x_ref", x_ref, (n + 1, NX))
@@ -348,6 +357,30 @@ class NMPCSolverBase(WarmStartSolver):
                     f"u_bounds: u_lo > u_hi at stage {k}, rotor {j} "
                     f"({lo[k, j]:.4g} > {hi[k, j]:.4g} N); pass u_lo <= u_hi"
                 )
+        return x0, x_ref, u_ref, rate, u_lo, u_hi
+
+    def _checked_arrays(self, x0, x_ref, u_ref, rate_bound, u_bounds):
+        """:meth:`_check` of the usual call in one compiled pass: float64 arrays of the expected
+        shapes (the rate bound (N,), each thrust bound (4,) or (N, 4)) that pass
+        :func:`controllers.nmpc.input_checks.references_and_bounds_valid`; None for anything else
+        (whose element checks then accept it or name what is wrong)."""
+        n = self.steps
+        rate = self._rate if rate_bound is None else rate_bound
+        if u_bounds is None:
+            u_lo, u_hi = self._u_lo, self._u_hi
+        elif type(u_bounds) is tuple and len(u_bounds) == 2:
+            u_lo, u_hi = u_bounds
+        else:
+            return None
+        for a in (x0, x_ref, u_ref, rate, u_lo, u_hi):
+            if type(a) is not np.ndarray or a.dtype != np.float64:
+                return None
+        if x0.shape != (NX,) or x_ref.shape != (n + 1, NX) or u_ref.shape != (n, NU) or rate.shape != (n,):
+            return None
+        if u_lo.shape not in ((NU,), (n, NU)) or u_hi.shape not in ((NU,), (n, NU)):
+            return None
+        if not self._inputs_valid(x_ref, u_ref, rate, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU)):
+            return None
         return x0, x_ref, u_ref, rate, u_lo, u_hi
 
 
