@@ -170,11 +170,12 @@ def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
     """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
     if not (math.isfinite(residue_sup) and residue_sup >= 0):
         raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
-    radius = residue_sup / config.lipschitz * _growth(config)
-    raw = config.rate_max - radius
-    floor = config.rate_floor_value
-    floor_hit = raw < floor
-    return RateBounds(bound=np.maximum(raw, floor), radius=radius, floor_hit=floor_hit)
+    from controllers.indi import laws  # here: the wing's controllers use this module's window, not numba
+
+    bound, radius, floor_hit = laws.tightened_rate_bounds(
+        residue_sup, config.lipschitz, _growth(config), config.rate_max, config.rate_floor_value
+    )
+    return RateBounds(bound=bound, radius=radius, floor_hit=floor_hit)
 
 
 def input_bounds(*, residue_sup: float, u_min: float, u_max: float, config: TighteningConfig) -> InputBounds:
@@ -207,6 +208,7 @@ class ConstraintTightener:
         self.config = config
         self._tau = SlidingWindowMax(window=config.window)
         self._u = SlidingWindowMax(window=config.window)
+        rate_bounds(residue_sup=0.0, config=config)  # its law compiled (or loaded) now, not in the first solve
         self.reset()
 
     def reset(self) -> None:

@@ -209,3 +209,18 @@ def test_the_window_holds_a_whole_number_of_samples_whatever_the_rounding():
         for j in range(max(0, k - 5), k + 1):
             held.push(j * 0.01, float(-j))  # decreasing values: the supremum is the oldest one kept
         assert held.value == -float(max(0, k - 2)), t
+
+
+@pytest.mark.parametrize("residue", [0.0, 1e-3, 2.0, 17.0, 60.0, 1e4])
+def test_rate_bounds_equal_the_formula_of_45_to_the_bit(residue):
+    """(45) written with numpy, ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)`` floored: the compiled law
+    (controllers.indi.laws.tightened_rate_bounds) rounds the same at every stage, from no
+    residue to the floor at every stage but the first."""
+    growth = np.expm1(CONFIG.lipschitz * np.arange(CONFIG.n_stages + 1) * CONFIG.horizon / CONFIG.n_stages)
+    radius = residue / CONFIG.lipschitz * growth
+    raw = CONFIG.rate_max - radius
+    bounds = rate_bounds(residue_sup=residue, config=CONFIG)
+    np.testing.assert_array_equal(bounds.radius, radius)
+    np.testing.assert_array_equal(bounds.bound, np.maximum(raw, CONFIG.rate_floor_value))
+    np.testing.assert_array_equal(bounds.floor_hit, raw < CONFIG.rate_floor_value)
+    assert bounds.bound.dtype == np.float64 and bounds.floor_hit.dtype == bool

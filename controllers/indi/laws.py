@@ -1,4 +1,5 @@
-"""The quadrotor's INDI laws, thesis (47)-(56) and the residues (41)-(42): their one source.
+"""The quadrotor's INDI laws, thesis (47)-(56), the residues (41)-(42) and the tightened rate bound
+(45): their one source.
 
 Each law is a small function on float64 arrays (shapes in the docstrings), compiled by numba
 (:func:`testbed.core.jit.compile_module` at the end of this file; interpreted where numba is
@@ -406,6 +407,22 @@ def input_residue(thrusts_cmd, thrusts_nmpc) -> float:
     for i in range(4):
         r[i] = thrusts_cmd[i] - thrusts_nmpc[i]
     return math.sqrt(dot4(r, r))
+
+
+# --------------------------------------------------------------------------- tightened sets (45)
+def tightened_rate_bounds(residue_sup, lipschitz, growth, rate_max, floor):
+    """(45) at the stages k = 0..N of ``growth`` (N+1,) = ``e^{L k T/N} - 1``: the Grönwall radius
+    ``(τ̄_res / L) growth`` [rad/s], the bound ``max(Ω_max - radius, floor)`` [rad/s] and where the
+    floor engaged (bool): three (N+1,) arrays."""
+    n = growth.shape[0]
+    radius, bound, floor_hit = np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_)
+    scale = residue_sup / lipschitz
+    for k in range(n):
+        radius[k] = scale * growth[k]
+        raw = rate_max - radius[k]
+        floor_hit[k] = raw < floor
+        bound[k] = raw if raw >= floor else floor  # np.maximum(raw, floor) for finite values
+    return bound, radius, floor_hit
 
 
 # --------------------------------------------------------------------------- the fused tick
