@@ -115,11 +115,9 @@ class _InfoLog:
                 out[f"ctrl_{key}"] = np.array(["" if v is None else v for v in column])
             elif np.ndim(sample) == 0:  # numbers (booleans made floats): float(v) each, in one conversion
                 out[f"ctrl_{key}"] = np.array([np.nan if v is None else v for v in column], dtype=float)
-            else:
-                shape = np.shape(sample)
-                out[f"ctrl_{key}"] = np.array(
-                    [np.full(shape, np.nan) if v is None else np.asarray(v, float) for v in column]
-                )
+            else:  # arrays (lists, tuples) of one shape: float rows, a NaN row where an update lacks the key
+                missing = np.full(np.shape(sample), np.nan)
+                out[f"ctrl_{key}"] = np.array([missing if v is None else v for v in column], dtype=float)
         return out
 
 
