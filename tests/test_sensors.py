@@ -186,3 +186,17 @@ def test_tick_of_an_undelayed_suite_takes_odd_readings_and_names_a_missing_chann
     np.testing.assert_array_equal(m.raw["v"], [1.0, 2.0, 3.0])
     with pytest.raises(TestbedError, match="no sensor channel 'w'"):
         suite.tick(1, lambda: {"v": np.zeros(3)})
+    # every reading 2-D, a (1, 3) row, a scalar: each taken as capture takes it
+    single = SensorSuite(
+        SensorSuiteConfig((ChannelSpec("v", 3),), rate_hz=500.0, filter_cutoff_hz=None),
+        physics_dt=0.002,
+        rng=np.random.default_rng(0),
+    )
+    for k, value in enumerate((np.array([[1.0], [2.0], [3.0]]), np.array([[1.0, 2.0, 3.0]]), [1.0, 2.0, 3.0])):
+        np.testing.assert_array_equal(single.tick(k, lambda value=value: {"v": value}).raw["v"], [1.0, 2.0, 3.0])
+    scalar = SensorSuite(
+        SensorSuiteConfig((ChannelSpec("s", 1),), rate_hz=500.0, filter_cutoff_hz=None),
+        physics_dt=0.002,
+        rng=np.random.default_rng(0),
+    )
+    np.testing.assert_array_equal(scalar.tick(0, lambda: {"s": 2.5}).raw["s"], [2.5])

@@ -137,7 +137,8 @@ class SensorSuite:
         self._names = tuple(self._channels)
         # ideal readings -> the channels' readings, a tuple in channel order
         self._readings = itemgetter(*self._names) if len(self._names) > 1 else lambda ideal: (ideal[self._names[0]],)
-        self._shapes = tuple(ch.shape for ch in self._channels.values())
+        self._dims = [ch.spec.dim for ch in self._channels.values()]
+        self._slice_list = list(self._slices.values())
         self._noisy = tuple((self._slices[name], ch) for name, ch in self._channels.items() if ch.noisy)
         self._bias = np.concatenate([ch.bias for ch in self._channels.values()]) if self._channels else np.zeros(0)
 
@@ -197,22 +198,24 @@ class SensorSuite:
         calls, which say what is wrong."""
         try:
             parts = self._readings(ideal)
-        except KeyError:
-            parts = None
-        if parts is None or tuple(map(np.shape, parts)) != self._shapes:
+            # 1-D readings of the channels' sizes (len() of a 0-d reading raises TypeError; a (3, 1)
+            # among 1-D ones fails the concatenation, all of them 2-D the ndim test)
+            stacked = np.concatenate(parts, dtype=float) if list(map(len, parts)) == self._dims else None
+        except (KeyError, TypeError, ValueError):
+            stacked = None
+        if stacked is None or stacked.ndim != 1:
             self.capture(step, ideal)
             return self.measure(step)
-        stacked = np.concatenate(parts, dtype=float)
         for sl, ch in self._noisy:
             stacked[sl] += self._rng.normal(0.0, 1.0, ch.spec.dim) * ch.noise_std
         stacked += self._bias
-        slices = self._slices
-        raw = {name: stacked[sl] for name, sl in slices.items()}
+        names, slices = self._names, self._slice_list
+        raw = dict(zip(names, map(stacked.__getitem__, slices)))
         if self._filter is None:
             return Measurement(time=step * self.physics_dt, raw=raw, filtered=raw)
         filtered = self._filter(stacked)
         return Measurement(
-            time=step * self.physics_dt, raw=raw, filtered={name: filtered[sl] for name, sl in slices.items()}
+            time=step * self.physics_dt, raw=raw, filtered=dict(zip(names, map(filtered.__getitem__, slices)))
         )
 
     def measure(self, step: int) -> Measurement:
