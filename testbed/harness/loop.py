@@ -80,10 +80,16 @@ class _InfoLog:
 
     _PLAIN = frozenset((float, int, str, np.float64, np.ndarray, type(None)))  # kept as they are
 
+    _NUMBERS = frozenset((bool, float, int, np.float64, type(None)))  # booleans among plain numbers
+    _AS_FLOAT = {True: 1.0, False: 0.0}  # (1 and 0, equal keys, become 1.0 and 0.0: a float column anyway)
+
     def _column(self, key: str) -> list[Any]:
         column = list(map(dict.get, self._rows, repeat(key)))  # = [row.get(key) for row in rows], in C
-        if set(map(type, column)) <= self._PLAIN:  # the usual case: nothing to convert or drop
+        types = set(map(type, column))
+        if types <= self._PLAIN:  # the usual case: nothing to convert or drop
             return column
+        if types <= self._NUMBERS:  # booleans as floats, in C
+            return list(map(self._AS_FLOAT.get, column, column))
         return [self._value(v) for v in column]
 
     @property
