@@ -179,20 +179,23 @@ def simulate(
         bar = _progress_bar(n_steps, spec, controller) if progress else None
         k = 0
         last = 0  # number of logged samples
+        # bound once: the loop body runs at every physics step
+        tick, read, compute, step = sensors.tick, plant.read_sensors, controller.compute, plant.step
+        log_extras, clock = plant.log_extras, _time.perf_counter
         try:
             for k in range(n_steps + 1):
-                fresh = sensors.tick(k, plant.read_sensors)
+                fresh = tick(k, read)
                 if fresh is not None:
                     measurement = fresh
                     meas_time.append(measurement.time)
                     meas_rows.append((measurement.raw, measurement.filtered))  # columns built at the end
                 t = k * dt
                 if k % ctrl_steps == 0:
-                    c0 = _time.perf_counter()
+                    c0 = clock()
                     try:
                         if command is None:
                             controller.reset(t0=t, measurement=measurement, reference=reference)
-                        command = controller.compute(t, measurement, reference)
+                        command = compute(t, measurement, reference)
                     except (SimulationEnded, KeyboardInterrupt):
                         raise
                     except Exception as exc:  # a controller bug must not kill a sweep
@@ -203,14 +206,14 @@ def simulate(
                         status = ExitStatus.CONTROLLER_ERROR
                         reason = f"controller returned {type(command).__name__}, expected a testbed.core.Command"
                         break
-                    controller_wall += _time.perf_counter() - c0
+                    controller_wall += clock() - c0
                     info_log.add(t, dict(command.info))
                 times[k] = t
                 states[k] = plant.state
                 if commands is None:
                     commands = np.full((n_steps + 1, np.size(command.values)), np.nan)
                 commands[k] = command.values
-                for key, value in plant.log_extras().items():
+                for key, value in log_extras().items():
                     column = extras.get(key)
                     if column is None:  # not setdefault: that would allocate a whole column every step
                         column = extras[key] = np.full(n_steps + 1, np.nan)
@@ -229,7 +232,7 @@ def simulate(
                 if k == n_steps:
                     break
                 try:
-                    plant.step(command)
+                    step(command)
                 except TestbedError as exc:  # a command the plant refuses (NaN, out of range)
                     status, reason = ExitStatus.CONTROLLER_ERROR, str(exc)
                     break
