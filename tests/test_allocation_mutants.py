@@ -321,3 +321,12 @@ def test_saturation_tolerance_is_1e9_of_the_top_speed():
     low, high = alloc.saturation(np.array([1e-6, 3e-6, W_MAX - 1e-6, W_MAX - 3e-6]))
     np.testing.assert_array_equal(low, [True, False, False, False])
     np.testing.assert_array_equal(high, [False, False, True, False])
+    assert low.dtype == bool and high.dtype == bool  # flags, as the info dict reports them
+    # exactly on the tolerance's edge counts as on the bound, on either side
+    tol = 1e-9 * W_MAX
+    w_min = PARAMS.rotor_speed_min
+    low, high = alloc.saturation(np.array([w_min + tol, W_MAX - tol, 0.5 * W_MAX, 0.5 * W_MAX]))
+    np.testing.assert_array_equal(low, [True, False, False, False])
+    np.testing.assert_array_equal(high, [False, True, False, False])
+    assert alloc.saturated(np.array([0.5, 0.5, 0.5, W_MAX - tol])) == 1.0
+    assert alloc.saturated(np.full(4, 0.5 * W_MAX)) == 0.0

@@ -174,6 +174,7 @@ def _fused_and_separate(ctrl, t, measurement, setpoint_of_plan, fused_sample=Non
     ctrl.allocator.reset(omega_prev=snap[1])
     if snap[2] is not None:
         ctrl.tightener = snap[2]
+    ctrl.native.outputs[:] = np.nan  # nothing the separate call wrote may stand in for the fused call's outputs
     return (fused_sample or ctrl._indi_sample)(t, measurement), separate
 
 
