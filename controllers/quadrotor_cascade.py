@@ -265,16 +265,18 @@ class TightlyCoupledController(_IndiCascade):
 
     def _nmpc_bounds(self) -> dict:
         sets = self.tightener.sets()
-        # what every INDI sample until the next solve reports of these sets (computed once here)
+        bound = sets.rate.bound
+        # what every INDI sample until the next solve reports of these sets (computed once here;
+        # on Python floats and tuples: each numpy call on these short arrays costs more than the work)
         self._sets_info = {
-            "rate_bound_min": float(sets.rate.bound.min()),
+            "rate_bound_min": min(bound.tolist()),  # = float(bound.min()) of the finite bounds
             "rate_floor_hit": float(True in sets.rate.floor_hit.tolist()),  # = .any() of the bool array
             "u_hi_tightened": sets.inputs.hi,
         }
         if self.config.input_set == "nominal":
-            return {"rate_bound": sets.rate.bound[1:]}
-        lo, hi = np.full(4, sets.inputs.lo), np.full(4, sets.inputs.hi)
-        return {"rate_bound": sets.rate.bound[1:], "u_bounds": (lo, hi)}
+            return {"rate_bound": bound[1:]}
+        lo, hi = sets.inputs.lo, sets.inputs.hi
+        return {"rate_bound": bound[1:], "u_bounds": (np.array((lo, lo, lo, lo)), np.array((hi, hi, hi, hi)))}
 
     def _after_allocation(self, t: float, cmd, alloc, setpoint: NmpcSetpoint) -> dict:
         tau_res = torque_residue(

@@ -156,6 +156,15 @@ class InputBounds:
     floor_hit: bool
 
 
+@functools.cache
+def _laws():
+    """:mod:`controllers.indi.laws`, imported at the first use: the wing's controllers use this
+    module's window and input bounds, not numba."""
+    from controllers.indi import laws
+
+    return laws
+
+
 @functools.lru_cache(maxsize=16)
 def _growth(config: TighteningConfig) -> np.ndarray:
     """``e^{L k T/N} - 1``, k = 0..N (N+1,), read-only: the same for every set of one config."""
@@ -170,9 +179,7 @@ def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
     """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
     if not (math.isfinite(residue_sup) and residue_sup >= 0):
         raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
-    from controllers.indi import laws  # here: the wing's controllers use this module's window, not numba
-
-    bound, radius, floor_hit = laws.tightened_rate_bounds(
+    bound, radius, floor_hit = _laws().tightened_rate_bounds(
         residue_sup, config.lipschitz, _growth(config), config.rate_max, config.rate_floor_value
     )
     return RateBounds(bound=bound, radius=radius, floor_hit=floor_hit)
