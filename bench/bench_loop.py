@@ -10,7 +10,9 @@ project's code carries no timer): ``mujoco.mj_step`` / ``mj_forward`` / ``mj_rne
 ctypes function and numba-compiled function found on the controller and the sensor suite (the
 INDI tick, the sensor filter, the warm start's shift) or named in :data:`MODULE_LAWS` (the
 reference's interpolation). The real-time factor comes from unwrapped flights; the wrapped flight's wall time beside
-it is the timers' own cost.
+it is the timers' own cost. Beside them the bench prints the CPU seconds each tree's ``simulate()``
+took in the unwrapped flights (``time.process_time``) and their ratio: on a shared machine the wall
+clock also holds the time others ran, the CPU time does not.
 
     .venv/bin/python bench/bench_loop.py [--baseline afecd8d] [--repeats 3] [--scenario race1] [--buckets]
 
@@ -166,7 +168,11 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
             seen_callback["passive"] = "none" if cb is None else type(cb).__name__
         for slot in acc.values():
             slot[:] = [0, 0]  # set-up calls do not count: only the loop's
-        return simulate(plant, sensors, ctrl, *args, **kwargs)
+        c0 = time.process_time()
+        try:
+            return simulate(plant, sensors, ctrl, *args, **kwargs)
+        finally:
+            seen_callback["cpu"] = time.process_time() - c0
 
     loop.simulate = simulate_timed
     from testbed.app.controller_registry import make_controller
@@ -185,6 +191,7 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
         "avg_position_error": m.get("avg_position_error"),
         "compiled": {k: v for k, v in acc.items() if v[1]},
         "passive_callback": seen_callback.get("passive", "not checked"),
+        "cpu": seen_callback.get("cpu", float("nan")),  # s of CPU in simulate(): what preemption leaves out
     }
 
 
@@ -238,12 +245,19 @@ def main() -> None:
         timed = min(r["timed"], key=lambda x: x["wall"])  # the least disturbed wrapped flight
         compiled = sum(ns for ns, _ in timed["compiled"].values()) * 1e-9
         share = 1.0 - compiled / timed["wall"]
-        summary[name] = {"rtf": statistics.median(rtf), "rtf_best": max(rtf), "share": share}
+        cpu = [x["cpu"] for x in r["plain"]]
+        summary[name] = {
+            "rtf": statistics.median(rtf),
+            "rtf_best": max(rtf),
+            "share": share,
+            "cpu": statistics.median(cpu),
+        }
         print(
             f"\n{name}: RTF median {statistics.median(rtf):.2f}x (spread {min(rtf):.2f}-{max(rtf):.2f}), "
             f"loop {statistics.median(x['wall'] for x in r['plain']):.3f} s; wrapped loop {timed['wall']:.3f} s; "
             f"avg_position_error {r['plain'][0]['avg_position_error']!r}; passive callback {timed['passive_callback']}"
         )
+        print(f"  CPU time in simulate(): median {statistics.median(cpu):.3f} s (spread {min(cpu):.3f}-{max(cpu):.3f})")
         for what, (ns, calls) in sorted(timed["compiled"].items(), key=lambda kv: -kv[1][0]):
             print(f"  {what:<42} {ns * 1e-9:7.3f} s {100 * ns * 1e-9 / timed['wall']:5.1f} %  {calls:7d} calls")
         python = timed["wall"] - compiled
@@ -253,6 +267,10 @@ def main() -> None:
         f"\nthis tree / {args.baseline}: RTF {this['rtf'] / base['rtf']:.2f}x median, "
         f"{this['rtf_best'] / base['rtf_best']:.2f}x best of {args.repeats} (target >= 2); Python share "
         f"{100 * this['share']:.1f} % vs {100 * base['share']:.1f} % (target <= 25 %)"
+    )
+    print(
+        f"CPU time in simulate(), {args.baseline} / this tree: {base['cpu'] / this['cpu']:.2f}x median "
+        "(the process's own CPU seconds: time the machine gave to others is not in it)"
     )
     print("loads during the samples: " + "; ".join(loads))
     if args.buckets:
