@@ -18,7 +18,12 @@ through ctypes and the INDI law directly. Alternating, 3 repetitions, one compil
 must give the same bits (printed). Not a fast path the project uses: a measurement for the design
 of the compiled segment (docs/FINDINGS.md F17 round 8).
 
-    .venv/bin/python bench/bench_compiled_segment.py [--steps 7100] [--repeats 3]
+    .venv/bin/python bench/bench_compiled_segment.py [--steps 7100] [--repeats 3] [--noise]
+
+``--noise``: the suite with the datasheet noise on every channel, drawn up front for the compiled
+loop from the same generator, sample by sample and channel by channel as the suite draws them; 2,500
+steps by default (5 s: with noise and no position loop on the fixed plan, the vehicle drifts down to
+the floor after about 10 s).
 """
 
 from __future__ import annotations
@@ -54,8 +59,8 @@ def _compiled_segment(lib, sos_fn):
     y_omega = laws.Y_OMEGA
 
     @numba.njit
-    def segment(m, d, n, every, qpos, qvel, ctrl, sensordata, source, index, bias, coef, zi, fstate, raw, filt,
-                P, S, X, Y, plan0, plan1, u0, w_lo, w_hi, states, commands):  # fmt: skip
+    def segment(m, d, n, every, qpos, qvel, ctrl, sensordata, source, index, noise, bias, coef, zi, fstate, raw,
+                filt, P, S, X, Y, plan0, plan1, u0, w_lo, w_hi, states, commands):  # fmt: skip
         dim = raw.shape[1]
         n_sections = coef.shape[0]
         x = np.empty(dim)
@@ -66,7 +71,7 @@ def _compiled_segment(lib, sos_fn):
                 forward(m, d)
                 for c in range(dim):
                     v = sensordata[index[c]] if source[c] == 0 else qvel[index[c]]
-                    x[c] = v + bias[c]
+                    x[c] = (v + noise[j, c]) + bias[c]  # the suite's order: reading + noise, then + bias
                 if j == 0:  # the filter starts at the steady state of its first sample
                     for s in range(n_sections):
                         for r in range(2):
@@ -97,8 +102,9 @@ def _compiled_segment(lib, sos_fn):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=7100, help="physics steps a repetition (RACE1: 7,105)")
+    ap.add_argument("--steps", type=int, default=None, help="physics steps a repetition (7100; 2500 with --noise)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--noise", action="store_true", help="the suite with the datasheet noise (drawn up front)")
     args = ap.parse_args()
     try:
         import numba  # noqa: F401
@@ -114,6 +120,12 @@ def main() -> None:
     from testbed.harness.scenarios import get_scenario
 
     scenario = get_scenario("race1")
+    if args.noise:
+        import dataclasses
+
+        from testbed.harness.plants.quadrotor_sensors import quadrotor_sensors
+
+        scenario = dataclasses.replace(scenario, sensors=quadrotor_sensors(noise=True))
     plant, suite, _, x0 = scenario.build("mujoco", seed=0)
     names = suite.channel_names
     if names != ("accelerometer", "gyro", "position", "velocity", "attitude", "rotor_speed") or not suite._direct:
@@ -124,7 +136,8 @@ def main() -> None:
         print("the sensor filter's C is not built: nothing to measure")
         return
     tick = TightlyCoupledController(scenario.controller_params).native
-    m, d, n = plant.model, plant.data, args.steps
+    m, d = plant.model, plant.data
+    n = args.steps or (2500 if args.noise else 7100)
     every = suite.period
     p = plant.params
     hover = plant.hover_state()
@@ -153,10 +166,17 @@ def main() -> None:
         raw, filtered = np.zeros((samples, 20)), np.zeros((samples, 20))
         t0 = time.perf_counter()
         if which == "compiled":
+            # the suite's draws, made up front: per sample, channel by channel (one batch is the
+            # same numbers as the draws one by one), scaled by each channel's std as the suite does
+            noise = np.zeros((samples, 20))
+            rng = np.random.default_rng(0)
+            for j in range(samples):
+                for sl, ch in suite._noisy:
+                    noise[j, sl] = rng.normal(0.0, 1.0, ch.spec.dim) * ch.noise_std
             fstate = np.zeros((filt.sos.shape[0], 2, 20))
             done = segment(
-                m._address, d._address, n, every, d.qpos, d.qvel, d.ctrl, d.sensordata, source, index, suite._bias,
-                filt._compiled._coef, filt._zi_unit, fstate, raw, filtered, tick.parameters, tick.state,
+                m._address, d._address, n, every, d.qpos, d.qvel, d.ctrl, d.sensordata, source, index, noise,
+                suite._bias, filt._compiled._coef, filt._zi_unit, fstate, raw, filtered, tick.parameters, tick.state,
                 tick.inputs, tick.outputs, plan, plan, u0, p.rotor_speed_min, p.rotor_speed_max, states, commands,
             )  # fmt: skip
         else:
@@ -194,7 +214,7 @@ def main() -> None:
         same &= all(np.array_equal(a, b) for a, b in zip(out_py, out_c))
     per_step = {k: 1e6 * statistics.median(v) / n for k, v in times.items()}
     print(
-        f"RACE1 plant and sensors, INDI on a fixed hover plan, {n} steps "
+        f"RACE1 plant and sensors{' with noise' if args.noise else ''}, INDI on a fixed hover plan, {n} steps "
         f"(a sample every {every} steps), {args.repeats} repetitions:"
     )
     for k, us in per_step.items():
