@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench._machine import run_bench  # noqa: E402
-from bench.bench_compiled_steps import _libmujoco  # noqa: E402
+from bench.bench_compiled_steps import measurable_libmujoco  # noqa: E402
 
 
 def _compiled_segment(lib, sos_fn):
@@ -106,14 +106,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--noise", action="store_true", help="the suite with the datasheet noise (drawn up front)")
     args = ap.parse_args()
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        print("numba is not installed: nothing to measure")
-        return
-    lib = _libmujoco()
+    lib = measurable_libmujoco()
     if lib is None:
-        print("no libmujoco.so beside the mujoco package (not Linux?): nothing to measure")
         return
     from controllers.quadrotor_cascade import TightlyCoupledController
     from testbed.core import Command

@@ -34,6 +34,19 @@ def _libmujoco():
     return ctypes.CDLL(str(found[0])) if found else None
 
 
+def measurable_libmujoco():
+    """libmujoco for a numba loop to call, or None (why printed): numba missing, no libmujoco.so."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        print("numba is not installed: nothing to measure")
+        return None
+    lib = _libmujoco()
+    if lib is None:
+        print("no libmujoco.so beside the mujoco package (not Linux?): nothing to measure")
+    return lib
+
+
 def _compiled_loop(lib):
     """The numba loop over libmujoco's mj_step / mj_forward (pointers passed as uint64)."""
     import numba
@@ -72,14 +85,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=7100, help="physics steps a repetition (RACE1: 7,105)")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        print("numba is not installed: nothing to measure")
-        return
-    lib = _libmujoco()
+    lib = measurable_libmujoco()
     if lib is None:
-        print("no libmujoco.so beside the mujoco package (not Linux?): nothing to measure")
         return
     import mujoco
 

@@ -44,20 +44,18 @@ def torque_residue(
 ) -> float:
     """(41) ``||I_v⁻¹ (τ_ext + τ(ω_c) - τ_NMPC)||`` [rad/s²]; torques (3,) [N m] in the body
     frame; ``torque_alloc`` is the torque the allocation predicts for ω_c."""
-    from controllers.indi import laws  # here: the wing's controllers use this module, and not numba
     from controllers.indi.attitude import _diagonal
     from controllers.indi.estimation import _vector
 
     torques = (_vector(torque_ext, 3), _vector(torque_alloc, 3), _vector(torque_nmpc, 3))
-    return float(laws.torque_residue(_diagonal(inertia), *torques))
+    return float(_laws().torque_residue(_diagonal(inertia), *torques))
 
 
 def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float:
     """(42) ``||u_c(ω_c) - u_0||`` [N]; thrusts (4,) [N], ``u_c = c_t ω_c∘²``."""
-    from controllers.indi import laws
     from controllers.indi.estimation import _vector
 
-    return float(laws.input_residue(_vector(thrusts_cmd, 4), _vector(thrusts_nmpc, 4)))
+    return float(_laws().input_residue(_vector(thrusts_cmd, 4), _vector(thrusts_nmpc, 4)))
 
 
 _TIME_TOL = 1e-9  # s, per second of window: far below any sample period, far above float rounding
@@ -158,8 +156,8 @@ class InputBounds:
 
 @functools.cache
 def _laws():
-    """:mod:`controllers.indi.laws`, imported at the first use: the wing's controllers use this
-    module's window and input bounds, not numba."""
+    """:mod:`controllers.indi.laws` (the residues and the rate bounds), imported at the first use:
+    the wing's controllers use this module's window and input bounds, not numba."""
     from controllers.indi import laws
 
     return laws

@@ -211,9 +211,9 @@ class NMPCSolverBase(WarmStartSolver):
         from controllers.nmpc import input_checks  # here: the wing's solvers import this module, not numba
 
         self._inputs_valid = input_checks.references_and_bounds_valid
-        # compiled, or loaded from numba's cache, now rather than in the loop's first solve
+        # compiled, or loaded from numba's cache, now rather than in the loop's first solve (bounds
+        # of one row, as (4,) ones become, are the same compiled signature: 2-D C arrays)
         self._inputs_valid(np.zeros((n + 1, NX)), self._u_lo, self._rate, self._u_lo, self._u_hi)
-        self._inputs_valid(np.zeros((n + 1, NX)), self._u_lo, self._rate, self._u_lo[:1], self._u_hi[:1])
 
     def solve(
         self,
