@@ -103,6 +103,7 @@ class NmpcStage:
         self.failures = 0
         level = np.zeros(13)
         level[6] = 1.0
+        laws.plan_fraction(0.0, 0.0, 1.0)
         laws.plan_setpoint(level, level, 0.5)  # compiled, or loaded from numba's cache, now: not in the loop
 
     def reset(self) -> None:
@@ -139,7 +140,15 @@ class NmpcStage:
         and the fraction s in [0, 1] of its first stage elapsed since the solve."""
         sol = self.solution
         x_plan = sol.x_plan
-        return sol.u_plan[0], x_plan[0], x_plan[1], min(max((t - self.t_solved) / self._dt, 0.0), 1.0)
+        return sol.u_plan[0], x_plan[0], x_plan[1], laws.plan_fraction(t, self.t_solved, self._dt)
+
+    def write_plan(self, workspace: np.ndarray) -> None:
+        """What :meth:`plan_point` reads, into the compiled tick's workspace (``laws.W_*``)."""
+        sol = self.solution
+        workspace[laws.W_T_SOLVED], workspace[laws.W_STAGE_DT] = self.t_solved, self._dt
+        workspace[laws.W_U0 : laws.W_U0 + 4] = sol.u_plan[0]
+        workspace[laws.W_X0 : laws.W_X0 + 13] = sol.x_plan[0]
+        workspace[laws.W_X1 : laws.W_X1 + 13] = sol.x_plan[1]
 
     def info(self, sol: NMPCSolution) -> dict:
         return {

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -31,11 +32,13 @@ from controllers.indi import (
     AttitudeINDI,
     NmpcSetpoint,
     TiltPrioritizedINDI,
+    laws,
     native,
 )
 from controllers.nmpc_stage import NmpcStage, _signals_from
 from controllers.tightening import ConstraintTightener, input_residue, torque_residue
 from testbed.core import Command, Measurement
+from testbed.core.compiled_steps import TICK_NEW, CompiledTick
 from testbed.core.quadrotor_params import QuadrotorParams
 
 log = logging.getLogger(__name__)
@@ -189,24 +192,37 @@ class _IndiCascade:
         saturated path runs here."""
         nt = self.native
         y, Y = nt.outputs, native.Y
+        if code != native.SATURATED:
+            return self._exact_outputs(t, y)
+        v = y.tolist()
+        # the allocation's saturated path, in Python
+        self.allocator.reset(omega_prev=nt.state[native.S_CMD])
+        alloc = self.allocator.allocate(thrust=v[Y["thrust"]], torque=y[Y["torque"]].copy())
+        nt.state[native.S_CMD] = alloc.omega
+        torque_ext = y[Y["torque_ext"]].copy()
+        tau_res = torque_residue(
+            inertia=self.params.inertia_matrix,
+            torque_ext=torque_ext,
+            torque_alloc=alloc.wrench[1:4],
+            torque_nmpc=y[Y["torque_nmpc"]].copy(),
+        )
+        u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=thrusts_nmpc)
+        return alloc.omega, self._sample_info(t, y, v, torque_ext, tau_res, u_res, self._saturated(alloc.omega))
+
+    def _exact_outputs(self, t: float, y: np.ndarray) -> tuple[np.ndarray, dict]:
+        """(ω_c, info) of a sample on the allocation's exact path, from the tick's outputs ``y``
+        (layout ``native.Y``): the fused sample's, or a row of the compiled segment's."""
+        Y = native.Y
         v = y.tolist()  # the scalar outputs as Python floats in one call (the values float(y[i]) gives)
-        torque_ext, torque_nmpc = y[Y["torque_ext"]].copy(), y[Y["torque_nmpc"]].copy()
-        if code == native.SATURATED:  # the allocation's saturated path, in Python
-            self.allocator.reset(omega_prev=nt.state[native.S_CMD])
-            alloc = self.allocator.allocate(thrust=v[Y["thrust"]], torque=y[Y["torque"]].copy())
-            nt.state[native.S_CMD] = alloc.omega
-            omega = alloc.omega
-            tau_res = torque_residue(
-                inertia=self.params.inertia_matrix,
-                torque_ext=torque_ext,
-                torque_alloc=alloc.wrench[1:4],
-                torque_nmpc=torque_nmpc,
-            )
-            u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=thrusts_nmpc)
-            saturated = self._saturated(omega)
-        else:
-            omega = y[Y["omega"]].copy()
-            tau_res, u_res, saturated = v[Y["tau_res"]], v[Y["u_res"]], v[Y["saturated"]]
+        info = self._sample_info(t, y, v, y[Y["torque_ext"]].copy(), v[Y["tau_res"]], v[Y["u_res"]], v[Y["saturated"]])
+        return y[Y["omega"]].copy(), info
+
+    def _sample_info(
+        self, t: float, y: np.ndarray, v: list, torque_ext: np.ndarray, tau_res: float, u_res: float, saturated: float
+    ) -> dict:
+        """The info of an INDI sample from the tick's outputs ``y`` (``v``: the same as floats), its
+        residues and saturation flag."""
+        Y = native.Y
         info = {
             "thrust_cmd": v[Y["thrust"]],
             "thrust_nmpc": v[Y["thrust_nmpc"]],
@@ -216,7 +232,52 @@ class _IndiCascade:
         }
         triggered = bool(v[Y["triggered"]]) if self._tilt_prioritised else None
         info.update(self._residue_info(t, tau_res, u_res, triggered))
-        return omega, info
+        return info
+
+    # --- the compiled segment (testbed/core/compiled_steps.py) ------------------------------
+    _SEGMENT_CHANNELS = ("accelerometer", "gyro", "rotor_speed", "attitude")  # the order of laws.W_CHANNELS
+
+    def compiled_tick(self, channels: Mapping[str, slice]) -> CompiledTick | None:
+        """The calls between NMPC solves as one compiled function (:func:`laws.cascade_tick`), on a
+        measurement whose channels lie at ``channels`` (name -> slice of the stacked vector); None
+        where the fused tick is off or a channel the tick reads is missing or of another size."""
+        if self.native is None:
+            return None
+        sizes = {"accelerometer": 3, "gyro": 3, "rotor_speed": 4, "attitude": 4}
+        if any(name not in channels or channels[name].stop - channels[name].start != n for name, n in sizes.items()):
+            return None
+        W = self.native.workspace
+        W[laws.W_NMPC_EVERY], W[laws.W_INDI_EVERY] = self._nmpc_every, self._indi_every
+        for i, name in enumerate(self._SEGMENT_CHANNELS):
+            W[laws.W_CHANNELS + i] = channels[name].start
+        return CompiledTick(
+            fn=laws.cascade_tick,
+            workspace=W,
+            parameters=self.native.parameters.view(np.uint8),
+            row_size=laws.Y_SIZE,
+            prepare=self._segment_prepare,
+            finish=self._segment_finish,
+        )
+
+    def _segment_prepare(self) -> int:
+        self.nmpc.write_plan(self.native.workspace)
+        return self._tick
+
+    def _segment_finish(self, times: np.ndarray, kinds: np.ndarray, rows: np.ndarray) -> tuple[Command, list[dict]]:
+        """The segment's calls into the Python objects: the call count, the residues' record (through
+        the info of each new command) and the command held; -> (that command, each call's info)."""
+        self._tick += len(kinds)
+        command = self._command
+        info = command.info
+        infos = []
+        new = iter(rows)
+        for t, kind in zip(times.tolist(), kinds.tolist()):
+            if kind == TICK_NEW:
+                omega, info = self._exact_outputs(t, next(new))
+                command = Command(omega, info)
+            infos.append(info)
+        self._command = command
+        return command, infos
 
     def _saturated(self, omega: np.ndarray) -> float:
         """1.0 where a rotor command sits on a speed bound (the allocation's ``n_saturated > 0``)."""

@@ -215,9 +215,12 @@ def test_the_fused_sample_equals_the_tick_on_the_plans_setpoint(cls):
     assert "alloc_saturated" in compared
 
 
-def test_the_flight_runs_the_fused_sample():
-    """A tightly coupled RACE1 flight takes every INDI sample through ``_indi_sample`` (no API-path
-    sample, no separate setpoint), and each equals ``_indi_native`` on ``NmpcStage.setpoint``."""
+def test_the_flight_runs_the_fused_sample(monkeypatch):
+    """A tightly coupled RACE1 flight on the Python loop takes every INDI sample through
+    ``_indi_sample`` (no API-path sample, no separate setpoint), and each equals ``_indi_native``
+    on ``NmpcStage.setpoint``. (The compiled segment takes the samples between NMPC solves through
+    ``laws.cascade_tick`` instead, the same law: tests/test_segment.py flies both loops to the bit.)"""
+    monkeypatch.setenv("TESTBED_COMPILED_SEGMENT", "0")
     sc = dataclasses.replace(get_scenario("race1"), duration=1.0)
     ctrl = TightlyCoupledController(sc.controller_params)
     fused_sample = ctrl._indi_sample

@@ -426,7 +426,20 @@ def tightened_rate_bounds(residue_sup, lipschitz, growth, rate_max, floor):
 
 
 # --------------------------------------------------------------------------- the fused tick
-# P: the parameters of one controller (a record, :func:`controllers.indi.native.parameters`).
+# P: the parameters of one controller, one record of PARAMETERS (:func:`controllers.indi.native.parameters`).
+PARAMETERS = np.dtype(
+    [
+        ("mass", "f8"), ("thrust_coeff", "f8"), ("inertia", "f8", (3,)), ("dt", "f8"),  # kg, N s², kg m², s
+        ("G1", "f8", (4, 4)), ("G2z", "f8", (4,)), ("rotor_acceleration_term", "?"),  # (49)
+        ("K_yaw", "f8", (4,)), ("G1_inv3", "f8", (4, 3)), ("spin", "f8", (4,)),  # (56)
+        ("u_min", "f8"), ("u_max", "f8"), ("w_min", "f8"), ("w_max", "f8"),  # N, rad/s
+        ("tilt_law", "?"),  # True: tightly coupled (50)-(55); False: attitude-only INDI (51)
+        ("k_r", "f8"), ("k_y", "f8"), ("rho", "f8"), ("k_omega", "f8", (3,)),  # (55)
+        ("normalise", "?"), ("torque_floor", "f8"), ("flip_angle", "f8"),  # §4.4.1
+    ],
+    align=True,  # C-aligned fields, as numba reads them fastest
+)  # fmt: skip
+
 # S (13,): [have ω_prev, ω_prev (4), have Ω_prev, Ω_prev (3), ω_c,prev (4)], updated.
 # X (25,): [f_B (3), Ω_f (3), ω_f (4), q_f (4), u_0 (4), Ω_ref (3), q_heading (4)].
 # Y: the outputs, layout Y_* below.
@@ -565,6 +578,64 @@ def indi_sample(P, S, X, Y, specific_force, rate, rotor_speed, quat, thrusts, pl
         p = P[0]
         Y[Y_SATURATED] = rotor_saturated(Y[Y_OMEGA : Y_OMEGA + 4], p["w_min"], p["w_max"])
     return code
+
+
+# --------------------------------------------------------------------------- between NMPC solves
+# The cascade's calls between its NMPC solves, as the loop's compiled segment runs them
+# (testbed/core/compiled_steps.py). W, the workspace: [NMPC every, INDI every (calls), t_solved [s],
+# the plan's stage length [s], the offsets of f_B, Ω, ω, q in the measurement (4), u_0 (4) [N], the
+# plan's states x_0, x_1 (13 each), then S, X and Y of the tick].
+W_NMPC_EVERY, W_INDI_EVERY, W_T_SOLVED, W_STAGE_DT, W_CHANNELS, W_U0, W_X0, W_X1 = 0, 1, 2, 3, 4, 8, 12, 25
+W_S = 38
+W_X = W_S + S_SIZE
+W_Y = W_X + X_SIZE
+W_SIZE = W_Y + Y_SIZE
+CALL_NMPC, CALL_HELD, CALL_INDI = 0, 1, 2  # what a cascade call does (call_role)
+SEGMENT_HELD, SEGMENT_NEW, SEGMENT_EXIT = 0, 1, 2  # = testbed.core.compiled_steps.TICK_*
+
+
+def call_role(tick, nmpc_every, indi_every) -> int:
+    """What the cascade's call number ``tick`` does: CALL_NMPC (a solve, then the INDI sample where
+    one is due), CALL_HELD (the command kept) or CALL_INDI (an INDI sample on the current plan)."""
+    if tick % nmpc_every == 0:
+        return CALL_NMPC
+    return CALL_HELD if tick % indi_every else CALL_INDI
+
+
+def plan_fraction(t, t_solved, stage_dt) -> float:
+    """The fraction in [0, 1] of the plan's first stage (``stage_dt`` [s], solved at ``t_solved``)
+    elapsed at ``t`` [s]."""
+    return min(max((t - t_solved) / stage_dt, 0.0), 1.0)
+
+
+def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
+    """The cascade's call ``tick`` at ``t`` [s] on the filtered measurement (n,) (channels stacked),
+    for the compiled segment: SEGMENT_HELD, or SEGMENT_NEW with the rotor command ω_c (4,) in
+    ``command`` and the tick's outputs Y in ``row`` (Y_SIZE,) (an INDI sample on its exact path,
+    :func:`indi_sample`), or SEGMENT_EXIT (an NMPC solve, the saturated path, an invalid input:
+    the Python call does it, with S as it was). ``B``: the parameter record's bytes."""
+    role = call_role(tick, int(W[W_NMPC_EVERY]), int(W[W_INDI_EVERY]))
+    if role == CALL_NMPC:
+        return SEGMENT_EXIT
+    if role == CALL_HELD:
+        return SEGMENT_HELD
+    P = B.view(PARAMETERS)
+    S, X, Y = W[W_S:W_X], W[W_X:W_Y], W[W_Y:W_SIZE]
+    a, g, r, q = int(W[W_CHANNELS]), int(W[W_CHANNELS + 1]), int(W[W_CHANNELS + 2]), int(W[W_CHANNELS + 3])
+    before = S.copy()
+    s = plan_fraction(t, W[W_T_SOLVED], W[W_STAGE_DT])
+    code = indi_sample(
+        P, S, X, Y, measurement[a : a + 3], measurement[g : g + 3], measurement[r : r + 4], measurement[q : q + 4],
+        W[W_U0 : W_U0 + 4], W[W_X0 : W_X0 + 13], W[W_X1 : W_X1 + 13], s,
+    )  # fmt: skip
+    if code != TICK_OK:
+        S[:] = before
+        return SEGMENT_EXIT
+    for i in range(4):
+        command[i] = Y[Y_OMEGA + i]
+    for i in range(Y_SIZE):
+        row[i] = Y[i]
+    return SEGMENT_NEW
 
 
 # numba compiles every function above in place (lazily, at its first call): the names then hold

@@ -45,18 +45,7 @@ Y = {
     "iter": laws.Y_ITER, "saturated": laws.Y_SATURATED,
 }  # fmt: skip  # output layout, by name
 
-PARAMETERS = np.dtype(
-    [
-        ("mass", "f8"), ("thrust_coeff", "f8"), ("inertia", "f8", (3,)), ("dt", "f8"),  # kg, N s², kg m², s
-        ("G1", "f8", (4, 4)), ("G2z", "f8", (4,)), ("rotor_acceleration_term", "?"),  # (49)
-        ("K_yaw", "f8", (4,)), ("G1_inv3", "f8", (4, 3)), ("spin", "f8", (4,)),  # (56)
-        ("u_min", "f8"), ("u_max", "f8"), ("w_min", "f8"), ("w_max", "f8"),  # N, rad/s
-        ("tilt_law", "?"),  # True: tightly coupled (50)-(55); False: attitude-only INDI (51)
-        ("k_r", "f8"), ("k_y", "f8"), ("rho", "f8"), ("k_omega", "f8", (3,)),  # (55)
-        ("normalise", "?"), ("torque_floor", "f8"), ("flip_angle", "f8"),  # §4.4.1
-    ],
-    align=True,  # C-aligned fields, as numba reads them fastest
-)  # fmt: skip
+PARAMETERS = laws.PARAMETERS  # the tick's parameter record (its layout lives with the laws)
 
 
 def enabled() -> bool:
@@ -114,9 +103,12 @@ class NativeTick:
         self._fn = laws.indi_tick
         self._sample = laws.indi_sample
         self.parameters = parameters
-        self.state = np.zeros(S_SIZE)
-        self.inputs = np.zeros(X_SIZE)
-        self.outputs = np.zeros(Y_SIZE)
+        # state, inputs and outputs are views of one workspace, which the loop's compiled segment
+        # reads whole (laws.cascade_tick; its header is written by the cascade)
+        self.workspace = np.zeros(laws.W_SIZE)
+        self.state = self.workspace[laws.W_S : laws.W_X]
+        self.inputs = self.workspace[laws.W_X : laws.W_Y]
+        self.outputs = self.workspace[laws.W_Y : laws.W_SIZE]
         self.step_code = OK  # the last step's return code
         # compile, or load from numba's cache, now rather than in the loop's first sample
         # (0.35-0.6 s a process; 11 s the first time on a machine): on scratch arrays, so nothing is

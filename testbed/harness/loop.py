@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from testbed.core import Command, Controller, ExitStatus, Measurement, Plant, Reference, SimulationEnded, TestbedError
+from testbed.core.compiled_steps import STAGE_CHECK, STAGE_CONTROL, STAGE_SENSE, STAGE_STEP
 from testbed.core.progress import progress_bar
 from testbed.core.timing import steps_of_duration, steps_per_period
 from testbed.harness.provenance import provenance
@@ -173,6 +174,7 @@ def simulate(
     status, reason = ExitStatus.FINISHED, ""
     command: Command | None = None
     measurement: Measurement | None = None
+    segment = _segment(plant, sensors, controller, n_steps, ctrl_steps, check_steps, limit, checked, on_step)
     with _collector_frozen():
         wall_start = _time.perf_counter()
         controller_wall = 0.0
@@ -182,15 +184,26 @@ def simulate(
         # bound once: the loop body runs at every physics step
         tick, read, compute, step = sensors.tick, plant.read_sensors, controller.compute, plant.step
         log_extras, clock = plant.log_extras, _time.perf_counter
+        logs = None
+        stage = STAGE_SENSE  # where the body starts at step k (the compiled segment may have done the rest)
         try:
-            for k in range(n_steps + 1):
-                fresh = tick(k, read)
-                if fresh is not None:
-                    measurement = fresh
-                    meas_time.append(measurement.time)
-                    meas_rows.append((measurement.raw, measurement.filtered))  # columns built at the end
+            while True:
+                if segment is not None and stage == STAGE_SENSE and k > 0:  # steps after a Python one
+                    if logs is None:
+                        logs = (times, states, commands, meas_time, meas_rows, info_log)
+                    k0 = k
+                    k, stage, measurement, command = segment.run(k, n_steps, measurement, command, logs)
+                    last = k + 1 if stage >= STAGE_CHECK else k
+                    if bar is not None and k // 500 > k0 // 500:
+                        bar.update(min(500 * (k // 500 - k0 // 500), n_steps - bar.n))
+                if stage == STAGE_SENSE:
+                    fresh = tick(k, read)
+                    if fresh is not None:
+                        measurement = fresh
+                        meas_time.append(measurement.time)
+                        meas_rows.append((measurement.raw, measurement.filtered))  # columns built at the end
                 t = k * dt
-                if k % ctrl_steps == 0:
+                if stage <= STAGE_CONTROL and k % ctrl_steps == 0:
                     c0 = clock()
                     try:
                         if command is None:
@@ -208,18 +221,19 @@ def simulate(
                         break
                     controller_wall += clock() - c0
                     info_log.add(t, dict(command.info))
-                times[k] = t
-                states[k] = plant.state
-                if commands is None:
-                    commands = np.full((n_steps + 1, np.size(command.values)), np.nan)
-                commands[k] = command.values
-                for key, value in log_extras().items():
-                    column = extras.get(key)
-                    if column is None:  # not setdefault: that would allocate a whole column every step
-                        column = extras[key] = np.full(n_steps + 1, np.nan)
-                    column[k] = value
-                last = k + 1
-                if limit is not None and k % check_steps == 0:
+                if stage <= STAGE_CONTROL:
+                    times[k] = t
+                    states[k] = plant.state
+                    if commands is None:
+                        commands = np.full((n_steps + 1, np.size(command.values)), np.nan)
+                    commands[k] = command.values
+                    for key, value in log_extras().items():
+                        column = extras.get(key)
+                        if column is None:  # not setdefault: that would allocate a whole column every step
+                            column = extras[key] = np.full(n_steps + 1, np.nan)
+                        column[k] = value
+                    last = k + 1
+                if stage <= STAGE_CHECK and limit is not None and k % check_steps == 0:
                     target = reference.sample(t).position if checked is None else checked[k // check_steps]
                     gap = states[k, :3] - target
                     off = math.sqrt(gap.dot(gap))  # = np.linalg.norm(gap), without its dispatch
@@ -231,13 +245,18 @@ def simulate(
                     on_step(t)
                 if k == n_steps:
                     break
-                try:
-                    step(command)
-                except TestbedError as exc:  # a command the plant refuses (NaN, out of range)
-                    status, reason = ExitStatus.CONTROLLER_ERROR, str(exc)
-                    break
+                if stage <= STAGE_STEP:
+                    try:
+                        step(command)
+                    except TestbedError as exc:  # a command the plant refuses (NaN, out of range)
+                        status, reason = ExitStatus.CONTROLLER_ERROR, str(exc)
+                        break
+                else:  # the segment stepped: the plant's own check of the state it reached
+                    segment.check_plant()
                 if bar is not None and k % 500 == 0:
                     bar.update(min(500, n_steps - bar.n))
+                k += 1
+                stage = STAGE_SENSE
         except SimulationEnded as end:  # keep the offending state: it shows what went wrong
             status, reason = end.status, str(end)
             if k + 1 <= n_steps:
@@ -295,7 +314,44 @@ def _collector_frozen():
         gc.unfreeze()
 
 
-def _measurement_columns(rows: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]) -> dict[str, np.ndarray]:
+def _segment(plant, sensors, controller, n_steps, ctrl_steps, check_steps, limit, checked, on_step):
+    """The run's compiled segment (testbed/harness/segment.py), or None: the Python loop at every
+    step (a part not offered, or a live viewer that draws at every step)."""
+    if on_step is not None or getattr(plant, "compiled_steps", None) is None:
+        return None  # (before the import: a plant without the offer, the wing's, never loads numba)
+    from testbed.harness.segment import Segment
+
+    return Segment.build(
+        plant, sensors, controller, n_steps, ctrl_steps=ctrl_steps, check_steps=check_steps, limit=limit,
+        checked=checked,
+    )  # fmt: skip
+
+
+def _measurement_columns(rows: list) -> dict[str, np.ndarray]:
+    """``meas_<channel>`` (raw) and ``filt_<channel>`` (filtered), (M, dim) each, channel by channel in
+    the order they first appear, from the M measurements: (raw, filtered) readings per measurement
+    taken by the loop body, blocks of them taken by the compiled segment (``MeasurementBlock``:
+    stacked rows), in the order they were taken."""
+    if all(type(row) is tuple for row in rows):
+        return _reading_columns(rows)
+    pieces: list[dict[str, np.ndarray]] = []
+    run: list = []
+    for row in rows:
+        if type(row) is tuple:
+            run.append(row)
+            continue
+        if run:
+            pieces.append(_reading_columns(run))
+            run = []
+        for name, sl in row.slices.items():  # a block: its channels, columns of its rows
+            pieces.append({f"meas_{name}": row.raw[:, sl], f"filt_{name}": row.filtered[:, sl]})
+    if run:
+        pieces.append(_reading_columns(run))
+    keys = dict.fromkeys(key for piece in pieces for key in piece)
+    return {key: np.concatenate([piece[key] for piece in pieces if key in piece]) for key in keys}
+
+
+def _reading_columns(rows: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]) -> dict[str, np.ndarray]:
     """``meas_<channel>`` (raw) and ``filt_<channel>`` (filtered), (M, dim) each, channel by channel in
     the order they first appear, from the (raw, filtered) readings of the M measurements (those
     without a channel left out of its columns)."""

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
+from testbed.core.compiled_steps import FROM_ACT, FROM_QPOS, FROM_QVEL, FROM_SENSORDATA, CompiledPlantSteps
 from testbed.core.quadrotor_model import HOVER_POSITION, hover_state, spring_damper_tension
 from testbed.core.quadrotor_params import QuadrotorParams
 from testbed.core.rotor_aero import rotor_aero_wrench, stacked
@@ -42,6 +43,20 @@ from testbed.harness.plants import mujoco_callbacks, quadrotor_native
 from testbed.harness.plants.quadrotor_mjcf import QuadrotorModelConfig, build_model
 
 log = logging.getLogger(__name__)
+
+
+class _Checks:
+    """:mod:`quadrotor_checks`, imported at the first step check: it loads numba, which a process
+    that only names this module (the wing's) must not pay for."""
+
+    def __getattr__(self, name: str):
+        from testbed.harness.plants import quadrotor_checks
+
+        globals()["checks"] = quadrotor_checks
+        return getattr(quadrotor_checks, name)
+
+
+checks = _Checks()
 
 MAX_SPEED = 200.0  # m/s: beyond this the run is declared diverged
 MAX_BODY_RATE = 500.0  # rad/s
@@ -57,16 +72,15 @@ def wind_extras(wind: WindField, time: float) -> dict[str, float]:
 def validate_rotor_command(values: np.ndarray, params: QuadrotorParams, *, time: float) -> np.ndarray:
     """Check a rotor-speed command [rad/s], shape (4,); clip round-off, refuse anything else."""
     cmd = np.asarray(values, dtype=float).reshape(-1)
-    if cmd.shape == (4,):  # the usual case, in scalar arithmetic (this runs at every new command)
-        w = cmd.tolist()
+    if cmd.shape == (4,):  # the usual case (this runs at every new command)
         lo, hi = params.rotor_speed_min, params.rotor_speed_max
-        tol = 1e-9 * hi
-        w_min, w_max = min(w), max(w)
-        # a NaN or inf in w makes the sum non-finite (so does an overflow: the checks below report it)
-        if math.isfinite(w[0] + w[1] + w[2] + w[3]) and w_min >= lo - tol and w_max <= hi + tol:
-            if w_min >= lo and w_max <= hi:
-                return cmd.copy()
-            return np.array([lo if v < lo else hi if v > hi else v for v in w])  # = np.clip(cmd, lo, hi)
+        status = checks.rotor_command_status(cmd, lo, hi)
+        if status == checks.COMMAND_OK:
+            return cmd.copy()
+        if status == checks.COMMAND_CLIPPED:
+            out = np.empty(4)
+            checks.clip_rotor_command(cmd, lo, hi, out)
+            return out
     if cmd.shape != (4,):
         raise TestbedError(
             f"rotor command at t={time:.4f} s must have 4 rotor speeds [rad/s], got shape {np.shape(values)}"
@@ -161,6 +175,9 @@ class MujocoQuadrotor:
         self._last_command: Command | None = None
         self._register_forces()
         self.reset()
+        # the step checks compiled, or loaded from numba's cache, now rather than at the first step
+        validate_rotor_command(self._command, params, time=0.0)
+        self._check(self.data)
 
     @property
     def disturbance(self) -> Wrench:
@@ -304,17 +321,20 @@ class MujocoQuadrotor:
         self._check(d)
 
     def _check(self, d: mujoco.MjData) -> None:
-        # Python floats: each numpy call on these 3-vectors costs more than the arithmetic
-        vx, vy, vz, wx, wy, wz = self._qvel6.tolist()
-        # NaN propagates into the comparisons, which are then false
-        if not (vx * vx + vy * vy + vz * vz < MAX_SPEED**2 and wx * wx + wy * wy + wz * wz < MAX_BODY_RATE**2):
+        """The state after a step (:func:`quadrotor_checks.state_status`); raises SimulationEnded
+        naming what failed."""
+        z, load_z = self._state_parts[0][2], math.nan if self._load_qpos is None else d.qpos[self._load_qpos[2]]
+        floor = math.nan if self._floor is None else self._floor
+        status = checks.state_status(
+            self._qvel6, z, load_z, floor, MAX_SPEED, MAX_BODY_RATE, self._warning_count, self._warnings_seen
+        )
+        if status == checks.STATE_BAD_MOTION:
             self._raise_bad_state(d)
-        floor = self._floor
-        if floor is not None and self._state_parts[0][2] < floor:  # z, the position's view
+        if status == checks.STATE_FLOOR and z < floor:
             raise SimulationEnded(ExitStatus.CRASHED, f"vehicle reached the floor (z = {d.qpos[2]:.3f} m)", time=d.time)
-        if floor is not None and self._load_qpos is not None and d.qpos[self._load_qpos[2]] < floor:
+        if status == checks.STATE_FLOOR:
             raise SimulationEnded(ExitStatus.CRASHED, "payload reached the floor", time=d.time)
-        if sum(self._warning_count.tolist()) != self._warnings_seen:
+        if status == checks.STATE_WARNING:
             names = [mujoco.mjtWarning(i).name for i, n in enumerate(d.warning.number) if n]
             raise SimulationEnded(ExitStatus.DIVERGED, f"MuJoCo warning {names}", time=d.time)
 
@@ -353,6 +373,57 @@ class MujocoQuadrotor:
             "cable_slack": float(self.data.ten_length[0] <= self.params.slung_load.cable_length),
             **air,
         }
+
+    def compiled_steps(self) -> CompiledPlantSteps | None:
+        """This plant's part of the loop's compiled segment (testbed/core/compiled_steps.py), or None
+        where a step needs Python: the force model not the C dispatcher alone (a subclass, a
+        disturbance the C does not know, the rotor aerodynamics), a wind or a cable to log."""
+        if type(self) is not MujocoQuadrotor or self._native is None or self.wind is not None:
+            return None
+        if self.config.slung_load:
+            return None
+        d = self.data
+        rotor = (FROM_QVEL, [6, 7, 8, 9]) if self.config.rotor_bodies else (FROM_ACT, [0, 1, 2, 3])
+        state = [
+            (FROM_QPOS, [0, 1, 2]),
+            (FROM_QVEL, [0, 1, 2]),
+            (FROM_QPOS, [3, 4, 5, 6]),
+            (FROM_QVEL, [3, 4, 5]),
+            rotor,
+        ]
+        readings = {name: (FROM_SENSORDATA, list(range(sl.start, sl.stop))) for name, sl in self._sensor.items()}
+        readings["rotor_speed"] = rotor
+
+        def gather(parts):
+            source = np.concatenate([np.full(len(index), src, dtype=np.int64) for src, index in parts])
+            return source, np.concatenate([np.asarray(index, dtype=np.int64) for _, index in parts])
+
+        floor = math.nan if self._floor is None else self._floor
+        return CompiledPlantSteps(
+            model_address=self.model._address,
+            data_address=d._address,
+            qpos=d.qpos,
+            qvel=d.qvel,
+            act=d.act if d.act.size else np.zeros(1),
+            sensordata=d.sensordata,
+            ctrl=self._ctrl,
+            warnings=self._warning_count,
+            state_gather=gather(state),
+            reading_gather={name: gather([part]) for name, part in readings.items()},
+            limits=np.array(
+                [MAX_SPEED, MAX_BODY_RATE, floor, self.params.rotor_speed_min, self.params.rotor_speed_max]
+            ),
+            warnings_seen=self._warnings_seen,
+            check=lambda: self._check(self.data),
+            adopt=self._adopt,
+        )
+
+    def _adopt(self, command: Command | None) -> None:
+        """The compiled steps ended with ``command`` in MjData's ctrl (None: the next step checks its
+        command again); MjData is past an mj_step."""
+        self._command = self._ctrl.copy()
+        self._last_command = command
+        self._derived_stale = True
 
     def hover_state(self, position=HOVER_POSITION) -> np.ndarray:
         """The hover equilibrium in the analytic layout (the one the keyframe is built from)."""

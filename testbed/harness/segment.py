@@ -1,0 +1,232 @@
+"""The loop's compiled segment (docs/ARCHITECTURE.md#compiled-segment): the physics steps between
+a controller's Python calls in one compiled call.
+
+:func:`testbed.harness.loop.simulate` runs every step in Python unless the plant, the sensor suite
+and the controller all offer their parts (testbed/core/compiled_steps.py). Then, from each step
+after a Python one, :meth:`Segment.run` does what the loop body does, step after step, in
+:func:`testbed.harness.segment_steps.run_steps` (compiled by numba for one signature and cached):
+the measurement where one is due (MuJoCo's ``mj_forward``, the readings gathered in the suite's
+channel order, its bias, the Butterworth step of ``testbed/core/sos_filter.c``), the controller's
+compiled tick where a call is due, the log, the divergence check and the plant's step (its
+command check, ``mj_step``, its state check: :mod:`testbed.harness.plants.quadrotor_checks`). It
+stops at the first step where something must be done in Python (the tick asks for the
+controller's Python call, a check fails or may fail, the run's last step) and says at which stage
+of that step; the loop body goes on from there. The two follow one schedule and give the same bits
+(tests/test_segment.py flies both).
+
+Not offered, so the Python loop runs: a suite with noise (its generator draws channel by channel),
+a delayed or slower channel, the scipy filter; a plant whose force model needs Python, with a wind
+or a cable to log; a controller without a compiled tick; a live viewer (``on_step``); numba off
+(``NUMBA_DISABLE_JIT=1``, a mutation run) or ``TESTBED_COMPILED_SEGMENT=0``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from testbed.core import Command, Measurement
+from testbed.core.compiled_steps import STAGE_STEP, CompiledPlantSteps, CompiledTick
+from testbed.harness.segment_steps import (
+    OUT_MEASUREMENTS,
+    OUT_NEW,
+    run_steps,
+)
+
+
+def enabled() -> bool:
+    """False where ``TESTBED_COMPILED_SEGMENT=0`` asks for the Python loop at every step."""
+    return os.environ.get("TESTBED_COMPILED_SEGMENT", "1") != "0"
+
+
+@cache
+def _libmujoco() -> ctypes.CDLL | None:
+    """MuJoCo's library, its ``mj_step`` / ``mj_forward`` typed for addresses; None: not found or
+    not loadable (one warning: the Python loop runs)."""
+    import mujoco
+
+    from testbed.core.cbuild import load_library
+
+    found = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
+    lib = load_library(found[0], "mj_step", "mj_forward", instead="the Python loop") if found else None
+    if lib is not None:
+        for fn in (lib.mj_step, lib.mj_forward):
+            fn.argtypes, fn.restype = [ctypes.c_uint64, ctypes.c_uint64], None
+    return lib
+
+
+@cache
+def _compiled() -> tuple[Any, Any] | None:
+    """(run_steps compiled for its signature, the addresses of a function for it), or None where
+    numba does not compile (the Python loop runs)."""
+    from testbed.core import jit
+
+    numba = jit._numba()
+    if numba is None or not jit.compiled():
+        return None
+    from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
+
+    from testbed.harness import segment_steps
+
+    segment_steps._bind()
+    compiled = numba.njit(segment_steps.signature(), cache=True)(run_steps)
+
+    def addresses(fn, kind: str) -> tuple[int, int]:
+        """(C address, numba address) of a C function (ctypes) or of the compiled tick."""
+        if kind == "tick":
+            sig = segment_steps.TICK.signature
+            return _get_wrapper_address(fn, sig), _get_jit_address(fn, sig)
+        return ctypes.cast(fn, ctypes.c_void_p).value, 0
+
+    return compiled, addresses
+
+
+class MeasurementBlock:
+    """Consecutive measurements a segment took: ``raw`` and ``filtered`` (M, n), the channels
+    stacked at ``slices`` (name -> slice)."""
+
+    __slots__ = ("raw", "filtered", "slices")
+
+    def __init__(self, raw: np.ndarray, filtered: np.ndarray, slices: dict[str, slice]) -> None:
+        self.raw, self.filtered, self.slices = raw, filtered, slices
+
+
+class Segment:
+    """One run's compiled segment: made by :meth:`build` where every part is offered, run by the
+    loop from each step after a Python one (module docstring)."""
+
+    def __init__(
+        self, plant: CompiledPlantSteps, suite, tick: CompiledTick, n_steps: int, *,
+        ctrl_steps: int, check_steps: int, limit: float | None, checked: np.ndarray | None,
+    ) -> None:  # fmt: skip
+        self._run, addresses = _compiled()
+        lib = _libmujoco()
+        self._functions = np.array(
+            [*addresses(tick.fn, "tick"), addresses(lib.mj_step, "c")[0], addresses(lib.mj_forward, "c")[0], 0],
+            dtype=np.uint64,
+        )  # [the tick's C and numba addresses, mj_step, mj_forward, the filter's step (0: none)]
+        self._plant, self._tick = plant, tick
+        self._slices = dict(suite._slices)
+        self._names = tuple(self._slices)
+        reads = [plant.reading_gather[name] for name in self._names]
+        self._read = (np.concatenate([s for s, _ in reads]), np.concatenate([i for _, i in reads]))
+        self._bias = np.ascontiguousarray(suite._bias, dtype=float)
+        self._dt = suite.physics_dt
+        dim = self._bias.shape[0]
+        self._x, self._y = np.zeros(dim), np.zeros(dim)
+        self._filter = suite._filter
+        self._filter_ptrs = np.zeros(4, dtype=np.uint64)
+        self._filter_state: np.ndarray | None = None  # the filter state array the addresses are of
+        if self._filter is not None:
+            sections = self._filter._compiled
+            self._functions[4] = addresses(sections._fn, "c")[0]
+            self._coef, n_sections = sections._coef, sections._n
+        else:
+            self._coef, n_sections = np.zeros((1, 6)), 0
+        self._ints = np.array(
+            [suite.period, ctrl_steps, check_steps, limit is not None, n_sections, plant.warnings_seen], dtype=np.int64
+        )
+        self._reals = np.concatenate([[self._dt, np.nan if limit is None else limit], plant.limits])
+        self._checked = np.zeros((1, 3)) if checked is None else np.ascontiguousarray(checked, dtype=float)
+        # the whole run's buffers, written at the run's counters (the blocks handed out are views)
+        n_meas = n_steps // suite.period + 2
+        self._raw, self._filtered = np.zeros((n_meas, dim)), np.zeros((n_meas, dim))
+        self._measured_at = np.zeros(n_meas, dtype=np.int64)
+        self._called_at = np.zeros(n_steps + 1, dtype=np.int64)
+        self._kinds = np.zeros(n_steps + 1, dtype=np.int64)
+        self._rows = np.zeros((n_steps + 2, tick.row_size))
+        self._out = np.zeros(5, dtype=np.int64)
+        self._command = np.zeros(4)
+        self._fresh = np.zeros(1, dtype=np.int64)
+        self._measurement: Measurement | None = None  # the last one a segment made
+        self.steps = 0  # physics steps run compiled
+
+    @classmethod
+    def build(
+        cls, plant, suite, controller, n_steps: int, *,
+        ctrl_steps: int, check_steps: int, limit: float | None, checked: np.ndarray | None,
+    ) -> Segment | None:  # fmt: skip
+        """The run's segment, or None where a part is not offered (module docstring)."""
+        from testbed.harness.sensors import SensorSuite
+
+        offer, ask = getattr(plant, "compiled_steps", None), getattr(controller, "compiled_tick", None)
+        if offer is None or ask is None or not enabled() or type(suite) is not SensorSuite:
+            return None
+        if not suite._direct or suite._noisy or suite.physics_dt != plant.dt:
+            return None
+        if suite._filter is not None and suite._filter._compiled is None:
+            return None
+        if (limit is not None and checked is None) or _libmujoco() is None or _compiled() is None:
+            return None
+        steps = offer()
+        if steps is None or any(name not in steps.reading_gather for name in suite.channel_names):
+            return None
+        tick = ask(dict(suite._slices))
+        if tick is None:
+            return None
+        from testbed.core import cbuild, jit
+
+        cbuild.record("loop_segment", jit.path())
+        return cls(steps, suite, tick, n_steps, ctrl_steps=ctrl_steps, check_steps=check_steps, limit=limit,
+                   checked=checked)  # fmt: skip
+
+    def run(self, k: int, n_end: int, measurement: Measurement | None, command: Command, logs: tuple) -> tuple:
+        """The steps from ``k`` (a step after a Python one) until one needs Python, at most to
+        ``n_end``. ``logs``: the loop's (times, states, commands, measurement times, measurement
+        rows, info log), appended to. -> (that step, the stage the loop body goes on at, the
+        latest measurement, the command held)."""
+        times, states, commands, meas_time, meas_rows, info_log = logs
+        y = self._y
+        if measurement is not None and measurement is not self._measurement:
+            filtered = measurement.filtered  # a measurement the Python body took: the tick reads it stacked
+            for name, sl in self._slices.items():
+                y[sl] = filtered[name]
+        self._command[:] = command.values
+        if self._filter is not None and self._filter._state is not self._filter_state:  # new after each reset
+            self._filter_state = self._filter._state
+            self._filter_ptrs[:] = (self._coef.ctypes.data, self._filter_state.ctypes.data, self._x.ctypes.data,
+                                    y.ctypes.data)  # fmt: skip
+        out, p, tick = self._out, self._plant, self._tick
+        m0, c0, n0 = out[OUT_MEASUREMENTS : OUT_NEW + 1].tolist()
+        self._run(
+            k, n_end, tick.prepare(), self._functions, p.model_address,
+            p.data_address, p.qpos, p.qvel, p.act, p.sensordata, p.ctrl, p.warnings, p.state_gather[0],
+            p.state_gather[1], self._read[0], self._read[1], self._bias, self._ints, self._reals, self._filter_ptrs,
+            self._x, y, self._command, self._fresh, times, states, commands, self._checked, self._raw,
+            self._filtered, self._measured_at, self._called_at, self._kinds, self._rows, tick.workspace,
+            tick.parameters, out,
+        )  # fmt: skip
+        k_end, stage, m1, c1, n1 = out.tolist()
+        self.steps += k_end - k
+        if m1 > m0:
+            raw, filtered = self._raw[m0:m1], self._filtered[m0:m1]
+            meas_rows.append(MeasurementBlock(raw, filtered, self._slices))
+            dt = self._dt
+            meas_time.extend([step * dt for step in self._measured_at[m0:m1].tolist()])
+            measurement = self._last_measurement(meas_time[-1], raw[-1], filtered[-1])
+        if c1 > c0:
+            call_times = self._called_at[c0:c1] * self._dt
+            command, infos = tick.finish(call_times, self._kinds[c0:c1], self._rows[n0:n1])
+            for t, info in zip(call_times.tolist(), infos):
+                info_log.add(t, info)
+        # a command the segment's check refused: the plant's own step checks it again and says why
+        p.adopt(None if stage == STAGE_STEP else command)
+        self._fresh[0] = 0
+        return k_end, stage, measurement, command
+
+    def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:
+        """The Measurement the controller's Python call gets: the channels as views of the rows."""
+        names, slices = self._names, self._slices
+        raw_channels = {name: raw[slices[name]] for name in names}
+        filtered_channels = raw_channels if self._filter is None else {name: filtered[slices[name]] for name in names}
+        self._measurement = Measurement(time=t, raw=raw_channels, filtered=filtered_channels)
+        return self._measurement
+
+    def check_plant(self) -> None:
+        """The plant's state check after the step a segment stopped at (raises what it finds)."""
+        self._plant.check()
