@@ -114,6 +114,18 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
             return buf, wrap(evaluate, "casadi buffer (NMPC SQP step)")
 
         casadi.Function.buffer = timed_buffer
+        try:  # the compiled segment's steps (absent in older trees): one compiled call each
+            from testbed.harness import segment as compiled_segment
+        except ImportError:
+            compiled_segment = None
+        if compiled_segment is not None:
+            built = compiled_segment.Segment.__init__
+
+            def timed_init(self, *a, _built=built, **k):
+                _built(self, *a, **k)
+                self._run = wrap(self._run, "numba segment (run_steps: sensors, tick, mj_step)")
+
+            compiled_segment.Segment.__init__ = timed_init
 
     def wrap_ctypes(root, label: str) -> None:
         """Wrap every ctypes function reachable through instance attributes of ``root``."""

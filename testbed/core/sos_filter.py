@@ -54,6 +54,7 @@ class CompiledSections:
 
     def __init__(self, lib: ctypes.CDLL, coef: np.ndarray, dim: int) -> None:
         self._fn = lib.sos_step
+        self.address = ctypes.cast(lib.sos_step, ctypes.c_void_p).value  # the C step's, for compiled callers
         self._coef = np.ascontiguousarray(coef, dtype=float)
         self._n, self._dim = int(self._coef.shape[0]), int(dim)
         self._x = np.zeros(dim)

@@ -124,7 +124,7 @@ class Segment:
         self._filter_state: np.ndarray | None = None  # the filter state array the addresses are of
         if self._filter is not None:
             sections = self._filter._compiled
-            self._functions[4] = addresses(sections._fn, "c")[0]
+            self._functions[4] = sections.address
             self._coef, n_sections = sections._coef, sections._n
         else:
             self._coef, n_sections = np.zeros((1, 6)), 0
