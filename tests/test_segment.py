@@ -32,8 +32,8 @@ def _fly(scenario, controller: str, monkeypatch, *, compiled: bool, duration: fl
     steps = []
     run = segment.Segment.run
 
-    def counted(self, k, *args):
-        out = run(self, k, *args)
+    def counted(self, k, *args, **kwargs):
+        out = run(self, k, *args, **kwargs)
         steps.append(out[0] - k)
         return out
 

@@ -36,9 +36,10 @@ TICK_HELD, TICK_NEW, TICK_EXIT = 0, 1, 2
 # where the loop body goes on at the step a segment stopped at (testbed/harness/loop.py)
 STAGE_SENSE = 0  # the whole step (nothing of it done)
 STAGE_CONTROL = 1  # its measurement taken (where one was due); the controller's call next
-STAGE_CHECK = 2  # logged; the divergence check next
-STAGE_STEP = 3  # checked; the plant's step (its command check) next
-STAGE_STEPPED = 4  # stepped (mj_step); the plant's state check next
+STAGE_LOG = 2  # the controller called; the log next (where a segment takes over after a Python call)
+STAGE_CHECK = 3  # logged; the divergence check next
+STAGE_STEP = 4  # checked; the plant's step (its command check) next
+STAGE_STEPPED = 5  # stepped (mj_step); the plant's state check next
 
 # where a plant's gathered values come from (CompiledPlantSteps.state_gather, .reading_gather)
 FROM_QPOS, FROM_QVEL, FROM_ACT, FROM_SENSORDATA = 0, 1, 2, 3

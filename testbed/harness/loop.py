@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from testbed.core import Command, Controller, ExitStatus, Measurement, Plant, Reference, SimulationEnded, TestbedError
-from testbed.core.compiled_steps import STAGE_CHECK, STAGE_CONTROL, STAGE_SENSE, STAGE_STEP
+from testbed.core.compiled_steps import STAGE_CHECK, STAGE_CONTROL, STAGE_LOG, STAGE_SENSE, STAGE_STEP
 from testbed.core.progress import progress_bar
 from testbed.core.timing import steps_of_duration, steps_per_period
 from testbed.harness.provenance import provenance
@@ -189,13 +189,9 @@ def simulate(
         try:
             while True:
                 if segment is not None and stage == STAGE_SENSE and k > 0:  # steps after a Python one
-                    if logs is None:
-                        logs = (times, states, commands, meas_time, meas_rows, info_log)
-                    k0 = k
-                    k, stage, measurement, command = segment.run(k, n_steps, measurement, command, logs)
-                    last = k + 1 if stage >= STAGE_CHECK else k
-                    if bar is not None and k // 500 > k0 // 500:
-                        bar.update(min(500 * (k // 500 - k0 // 500), n_steps - bar.n))
+                    logs = logs or (times, states, commands, meas_time, meas_rows, info_log)
+                    k, stage, measurement, command, last = _run_segment(segment, k, n_steps, measurement, command,
+                                                                        logs, bar, resume=False)  # fmt: skip
                 if stage == STAGE_SENSE:
                     fresh = tick(k, read)
                     if fresh is not None:
@@ -221,7 +217,11 @@ def simulate(
                         break
                     controller_wall += clock() - c0
                     info_log.add(t, dict(command.info))
-                if stage <= STAGE_CONTROL:
+                    if stage == STAGE_CONTROL and k < n_steps:  # a segment stopped for this call: it goes on
+                        k, stage, measurement, command, last = _run_segment(segment, k, n_steps, measurement, command,
+                                                                            logs, bar, resume=True)  # fmt: skip
+                        continue
+                if stage <= STAGE_LOG:
                     times[k] = t
                     states[k] = plant.state
                     if commands is None:
@@ -312,6 +312,15 @@ def _collector_frozen():
         yield
     finally:
         gc.unfreeze()
+
+
+def _run_segment(segment, k, n_steps, measurement, command, logs, bar, *, resume):
+    """:meth:`Segment.run` from step ``k`` -> (the step it stopped at, the stage there, the latest
+    measurement, the command held, the number of logged samples); the progress bar moved on."""
+    k_end, stage, measurement, command = segment.run(k, n_steps, measurement, command, logs, resume=resume)
+    if bar is not None and k_end // 500 > k // 500:
+        bar.update(min(500 * (k_end // 500 - k // 500), n_steps - bar.n))
+    return k_end, stage, measurement, command, k_end + 1 if stage >= STAGE_CHECK else k_end
 
 
 def _segment(plant, sensors, controller, n_steps, ctrl_steps, check_steps, limit, checked, on_step):

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from testbed.core import Command, Measurement
-from testbed.core.compiled_steps import STAGE_STEP, CompiledPlantSteps, CompiledTick
+from testbed.core.compiled_steps import STAGE_LOG, STAGE_SENSE, STAGE_STEP, CompiledPlantSteps, CompiledTick
 from testbed.harness.segment_steps import (
     OUT_MEASUREMENTS,
     OUT_NEW,
@@ -175,11 +175,14 @@ class Segment:
         return cls(steps, suite, tick, n_steps, ctrl_steps=ctrl_steps, check_steps=check_steps, limit=limit,
                    checked=checked)  # fmt: skip
 
-    def run(self, k: int, n_end: int, measurement: Measurement | None, command: Command, logs: tuple) -> tuple:
-        """The steps from ``k`` (a step after a Python one) until one needs Python, at most to
-        ``n_end``. ``logs``: the loop's (times, states, commands, measurement times, measurement
-        rows, info log), appended to. -> (that step, the stage the loop body goes on at, the
-        latest measurement, the command held)."""
+    def run(
+        self, k: int, n_end: int, measurement: Measurement | None, command: Command, logs: tuple, *, resume: bool
+    ) -> tuple:
+        """The steps from ``k`` until one needs Python, at most to ``n_end``: ``k`` a step after a
+        Python one, or (``resume``) the step whose controller call Python has just made. ``logs``:
+        the loop's (times, states, commands, measurement times, measurement rows, info log),
+        appended to. -> (that step, the stage the loop body goes on at, the latest measurement,
+        the command held)."""
         times, states, commands, meas_time, meas_rows, info_log = logs
         y = self._y
         if measurement is not None and measurement is not self._measurement:
@@ -187,6 +190,7 @@ class Segment:
             for name, sl in self._slices.items():
                 y[sl] = filtered[name]
         self._command[:] = command.values
+        self._fresh[0] = resume  # the plant checks a command at its first step (the same law, so the same ctrl)
         if self._filter is not None and self._filter._state is not self._filter_state:  # new after each reset
             self._filter_state = self._filter._state
             self._filter_ptrs[:] = (self._coef.ctypes.data, self._filter_state.ctypes.data, self._x.ctypes.data,
@@ -194,7 +198,7 @@ class Segment:
         out, p, tick = self._out, self._plant, self._tick
         m0, c0, n0 = out[OUT_MEASUREMENTS : OUT_NEW + 1].tolist()
         self._run(
-            k, n_end, tick.prepare(), self._functions, p.model_address,
+            k, STAGE_LOG if resume else STAGE_SENSE, n_end, tick.prepare(), self._functions, p.model_address,
             p.data_address, p.qpos, p.qvel, p.act, p.sensordata, p.ctrl, p.warnings, p.state_gather[0],
             p.state_gather[1], self._read[0], self._read[1], self._bias, self._ints, self._reals, self._filter_ptrs,
             self._x, y, self._command, self._fresh, times, states, commands, self._checked, self._raw,

@@ -16,6 +16,7 @@ from testbed.core.compiled_steps import (
     FROM_QVEL,
     STAGE_CHECK,
     STAGE_CONTROL,
+    STAGE_LOG,
     STAGE_SENSE,
     STAGE_STEP,
     STAGE_STEPPED,
@@ -31,12 +32,13 @@ DIVERGENCE_MARGIN = 0.999  # the segment hands a check to Python from this fract
 
 
 def run_steps(
-    k, n_end, tick, functions, model, data,
+    k, start, n_end, tick, functions, model, data,
     qpos, qvel, act, sensordata, ctrl, warnings, state_source, state_index, read_source, read_index, bias,
     ints, reals, filter_ptrs, x, y, command, fresh, times, states, commands, checked,
     raw, filtered, measured_at, called_at, kinds, rows, workspace, parameters, out,
 ):  # fmt: skip
-    """The steps ``k`` .. ``n_end - 1`` as the loop body runs them, until one needs Python.
+    """The steps ``k`` .. ``n_end - 1`` as the loop body runs them, until one needs Python; step
+    ``k`` from the stage ``start`` (STAGE_SENSE, or STAGE_LOG after the controller's Python call).
 
     ``functions``: the addresses of the controller's tick (C wrapper, numba entry), ``mj_step``,
     ``mj_forward`` and the filter's step (testbed/core/sos_filter.c; 0: none). ``ints``: [sensor
@@ -69,9 +71,10 @@ def run_steps(
     n_state = state_source.shape[0]
     new_command = np.empty(4)
     stage = STAGE_SENSE
+    resumed = start >= STAGE_LOG  # the first step's measurement and call are done
     while k < n_end:
         t = k * dt
-        if k % period == 0:  # the measurement: the readings after mj_forward, the bias, the filter
+        if not resumed and k % period == 0:  # the measurement: the readings after mj_forward, the bias, the filter
             forward_fn(model, data)
             for c in range(dim):
                 source, i = read_source[c], read_index[c]
@@ -97,7 +100,7 @@ def run_steps(
                 filtered[n_meas, c] = y[c]
             measured_at[n_meas] = k
             n_meas += 1
-        if k % ctrl_steps == 0:  # the controller's call
+        if not resumed and k % ctrl_steps == 0:  # the controller's call
             kind = tick_fn(tick, t, y, new_command, rows[n_new], workspace, parameters)
             if kind == TICK_EXIT:
                 stage = STAGE_CONTROL
@@ -111,6 +114,7 @@ def run_steps(
                 for i in range(4):
                     command[i] = new_command[i]
                 fresh[0] = 1
+        resumed = False
         times[k] = t  # the log
         for j in range(n_state):
             source, i = state_source[j], state_index[j]
@@ -191,7 +195,7 @@ def signature():
     f8, i8, i4, u8, u64 = types.float64, types.int64, types.int32, types.uint8, types.uint64
     v8, m8, vi = f8[::1], f8[:, ::1], i8[::1]
     return i8(
-        i8, i8, i8, u64[::1], u64, u64,
+        i8, i8, i8, i8, u64[::1], u64, u64,
         v8, v8, v8, v8, v8, i4[:], vi, vi, vi, vi, v8,
         vi, v8, u64[::1], v8, v8, v8, vi, v8, m8, m8, m8,
         m8, m8, vi, vi, vi, m8, v8, u8[::1], vi,
