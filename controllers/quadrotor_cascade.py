@@ -263,21 +263,27 @@ class _IndiCascade:
         self.nmpc.write_plan(self.native.workspace)
         return self._tick
 
-    def _segment_finish(self, times: np.ndarray, kinds: np.ndarray, rows: np.ndarray) -> tuple[Command, list[dict]]:
+    def _segment_finish(self, times: list[float], kinds: list[int], rows: np.ndarray) -> tuple[Command, list[dict]]:
         """The segment's calls into the Python objects: the call count, the residues' record (through
-        the info of each new command) and the command held; -> (that command, each call's info)."""
+        the info of each new command) and the command held; -> (that command, each call's info).
+        The rows' values are read once, as floats and as one private copy the info's arrays view."""
         self._tick += len(kinds)
-        command = self._command
-        info = command.info
+        info = self._command.info
         infos = []
-        new = iter(rows)
-        for t, kind in zip(times.tolist(), kinds.tolist()):
-            if kind == TICK_NEW:
-                omega, info = self._exact_outputs(t, next(new))
-                command = Command(omega, info)
-            infos.append(info)
-        self._command = command
-        return command, infos
+        if rows.shape[0]:
+            block, values = rows.copy(), rows.tolist()
+            Y, j = native.Y, 0
+            for t, kind in zip(times, kinds):
+                if kind == TICK_NEW:
+                    y, v = block[j], values[j]
+                    info = self._sample_info(t, y, v, y[Y["torque_ext"]], v[Y["tau_res"]], v[Y["u_res"]],
+                                             v[Y["saturated"]])  # fmt: skip
+                    j += 1
+                infos.append(info)
+            self._command = Command(block[j - 1, Y["omega"]], info)
+        else:
+            infos = [info] * len(kinds)
+        return self._command, infos
 
     def _saturated(self, omega: np.ndarray) -> float:
         """1.0 where a rotor command sits on a speed bound (the allocation's ``n_saturated > 0``)."""

@@ -51,16 +51,16 @@ class CompiledTick:
 
     ``prepare()`` runs before each segment (it writes into ``workspace`` what its Python calls
     changed) and returns the next call's ``tick`` index; ``finish(times, kinds, rows)`` runs after
-    it with the segment's calls (their times (n,) [s], TICK_HELD/TICK_NEW kinds (n,) and the rows
-    (m, row_size) of the m new commands), brings the controller's Python objects up to date and
-    returns the command now held and the ``Command.info`` of every call (n dicts)."""
+    it with the segment's calls (their times [s] and TICK_HELD/TICK_NEW kinds, two lists of n, and
+    the rows (m, row_size) of the m new commands), brings the controller's Python objects up to
+    date and returns the command now held and the ``Command.info`` of every call (n dicts)."""
 
     fn: Callable[..., int]
     workspace: np.ndarray  # float64 (w,)
     parameters: np.ndarray  # uint8 (p,)
     row_size: int
     prepare: Callable[[], int]
-    finish: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[Command, list[dict]]]
+    finish: Callable[[list[float], list[int], np.ndarray], tuple[Command, list[dict]]]
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,11 +32,7 @@ import numpy as np
 
 from testbed.core import Command, Measurement
 from testbed.core.compiled_steps import STAGE_LOG, STAGE_SENSE, STAGE_STEP, CompiledPlantSteps, CompiledTick
-from testbed.harness.segment_steps import (
-    OUT_MEASUREMENTS,
-    OUT_NEW,
-    run_steps,
-)
+from testbed.harness.segment_steps import run_steps
 
 
 def enabled() -> bool:
@@ -136,13 +132,15 @@ class Segment:
         # the whole run's buffers, written at the run's counters (the blocks handed out are views)
         n_meas = n_steps // suite.period + 2
         self._raw, self._filtered = np.zeros((n_meas, dim)), np.zeros((n_meas, dim))
-        self._measured_at = np.zeros(n_meas, dtype=np.int64)
-        self._called_at = np.zeros(n_steps + 1, dtype=np.int64)
+        self._measured_at = np.zeros(n_meas)  # [s]
+        self._called_at = np.zeros(n_steps + 1)  # [s]
         self._kinds = np.zeros(n_steps + 1, dtype=np.int64)
         self._rows = np.zeros((n_steps + 2, tick.row_size))
         self._out = np.zeros(5, dtype=np.int64)
         self._command = np.zeros(4)
-        self._fresh = np.zeros(1, dtype=np.int64)
+        self._counts = (0, 0, 0)  # measurements, calls and new commands the segments have logged
+        self._block: MeasurementBlock | None = None  # the last block handed out, and where it starts
+        self._block_start = 0
         self._measurement: Measurement | None = None  # the last one a segment made
         self.steps = 0  # physics steps run compiled
 
@@ -190,37 +188,40 @@ class Segment:
             for name, sl in self._slices.items():
                 y[sl] = filtered[name]
         self._command[:] = command.values
-        self._fresh[0] = resume  # the plant checks a command at its first step (the same law, so the same ctrl)
         if self._filter is not None and self._filter._state is not self._filter_state:  # new after each reset
             self._filter_state = self._filter._state
             self._filter_ptrs[:] = (self._coef.ctypes.data, self._filter_state.ctypes.data, self._x.ctypes.data,
                                     y.ctypes.data)  # fmt: skip
         out, p, tick = self._out, self._plant, self._tick
-        m0, c0, n0 = out[OUT_MEASUREMENTS : OUT_NEW + 1].tolist()
+        m0, c0, n0 = self._counts
         self._run(
             k, STAGE_LOG if resume else STAGE_SENSE, n_end, tick.prepare(), self._functions, p.model_address,
             p.data_address, p.qpos, p.qvel, p.act, p.sensordata, p.ctrl, p.warnings, p.state_gather[0],
             p.state_gather[1], self._read[0], self._read[1], self._bias, self._ints, self._reals, self._filter_ptrs,
-            self._x, y, self._command, self._fresh, times, states, commands, self._checked, self._raw,
+            self._x, y, self._command, times, states, commands, self._checked, self._raw,
             self._filtered, self._measured_at, self._called_at, self._kinds, self._rows, tick.workspace,
             tick.parameters, out,
         )  # fmt: skip
         k_end, stage, m1, c1, n1 = out.tolist()
+        self._counts = (m1, c1, n1)
         self.steps += k_end - k
         if m1 > m0:
+            meas_time.extend(self._measured_at[m0:m1].tolist())
+            if meas_rows and meas_rows[-1] is self._block:  # no Python measurement since: one block goes on
+                m0 = self._block_start
+                meas_rows.pop()
             raw, filtered = self._raw[m0:m1], self._filtered[m0:m1]
-            meas_rows.append(MeasurementBlock(raw, filtered, self._slices))
-            dt = self._dt
-            meas_time.extend([step * dt for step in self._measured_at[m0:m1].tolist()])
+            self._block, self._block_start = MeasurementBlock(raw, filtered, self._slices), m0
+            meas_rows.append(self._block)
             measurement = self._last_measurement(meas_time[-1], raw[-1], filtered[-1])
         if c1 > c0:
-            call_times = self._called_at[c0:c1] * self._dt
-            command, infos = tick.finish(call_times, self._kinds[c0:c1], self._rows[n0:n1])
-            for t, info in zip(call_times.tolist(), infos):
-                info_log.add(t, info)
+            call_times = self._called_at[c0:c1].tolist()
+            command, infos = tick.finish(call_times, self._kinds[c0:c1].tolist(), self._rows[n0:n1])
+            add = info_log.add
+            for t, info in zip(call_times, infos):
+                add(t, info)
         # a command the segment's check refused: the plant's own step checks it again and says why
         p.adopt(None if stage == STAGE_STEP else command)
-        self._fresh[0] = 0
         return k_end, stage, measurement, command
 
     def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:

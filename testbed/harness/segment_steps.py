@@ -34,7 +34,7 @@ DIVERGENCE_MARGIN = 0.999  # the segment hands a check to Python from this fract
 def run_steps(
     k, start, n_end, tick, functions, model, data,
     qpos, qvel, act, sensordata, ctrl, warnings, state_source, state_index, read_source, read_index, bias,
-    ints, reals, filter_ptrs, x, y, command, fresh, times, states, commands, checked,
+    ints, reals, filter_ptrs, x, y, command, times, states, commands, checked,
     raw, filtered, measured_at, called_at, kinds, rows, workspace, parameters, out,
 ):  # fmt: skip
     """The steps ``k`` .. ``n_end - 1`` as the loop body runs them, until one needs Python; step
@@ -47,11 +47,11 @@ def run_steps(
     divergence distance [m], max speed [m/s], max body rate [rad/s], floor [m] (NaN: none), rotor
     speed bounds lo, hi [rad/s]]; ``filter_ptrs``: the filter's coefficient and state addresses
     and those of ``x``, ``y`` (the raw and the filtered stacked measurement (n,); ``y`` the latest
-    one on entry). ``command`` (4,): the command held, as logged; ``fresh[0]``: 1 where the plant
-    has not checked it yet. The reads (``state_*``, ``read_*``): (source FROM_*, index) per value.
-    Writes the logs (``times``, ``states``, ``commands``; the measurements' ``raw``, ``filtered``
-    rows and steps; the calls' steps, kinds and new-command rows) at the counters in ``out`` and
-    leaves there the step and the stage (STAGE_*) Python goes on at. -> the stage."""
+    one on entry). ``command`` (4,): the command held, as logged. The reads (``state_*``,
+    ``read_*``): (source FROM_*, index) per value. Writes the logs (``times``, ``states``,
+    ``commands``; the measurements' ``raw``, ``filtered`` rows and times; the calls' times, kinds
+    and new-command rows) at the counters in ``out`` and leaves there the step and the stage
+    (STAGE_*) Python goes on at. -> the stage."""
     tick_fn = _tick_at(functions[0], functions[1])
     step_fn, forward_fn, filter_fn = _mj_at(functions[2], 0), _mj_at(functions[3], 0), _sos_at(functions[4], 0)
     period, ctrl_steps, check_steps, check_on, sections, warnings_seen = (
@@ -72,6 +72,7 @@ def run_steps(
     new_command = np.empty(4)
     stage = STAGE_SENSE
     resumed = start >= STAGE_LOG  # the first step's measurement and call are done
+    fresh = resumed  # a command the plant has not checked (the Python call's: checked again, the same ctrl)
     while k < n_end:
         t = k * dt
         if not resumed and k % period == 0:  # the measurement: the readings after mj_forward, the bias, the filter
@@ -98,14 +99,14 @@ def run_steps(
             for c in range(dim):
                 raw[n_meas, c] = x[c]
                 filtered[n_meas, c] = y[c]
-            measured_at[n_meas] = k
+            measured_at[n_meas] = t
             n_meas += 1
         if not resumed and k % ctrl_steps == 0:  # the controller's call
             kind = tick_fn(tick, t, y, new_command, rows[n_new], workspace, parameters)
             if kind == TICK_EXIT:
                 stage = STAGE_CONTROL
                 break
-            called_at[n_calls] = k
+            called_at[n_calls] = t
             kinds[n_calls] = kind
             n_calls += 1
             tick += 1
@@ -113,7 +114,7 @@ def run_steps(
                 n_new += 1
                 for i in range(4):
                     command[i] = new_command[i]
-                fresh[0] = 1
+                fresh = True
         resumed = False
         times[k] = t  # the log
         for j in range(n_state):
@@ -135,12 +136,12 @@ def run_steps(
             if not (g0 * g0 + g1 * g1 + g2 * g2 < DIVERGENCE_MARGIN * limit * limit):
                 stage = STAGE_CHECK
                 break
-        if fresh[0]:  # the plant's command check, where its step makes it
+        if fresh:  # the plant's command check, where its step makes it
             if checks.rotor_command_status(command, w_lo, w_hi) == checks.COMMAND_REFUSED:
                 stage = STAGE_STEP
                 break
             checks.clip_rotor_command(command, w_lo, w_hi, ctrl)
-            fresh[0] = 0
+            fresh = False
         step_fn(model, data)
         if (
             checks.state_status(qvel, qpos[2], np.nan, floor, max_speed, max_rate, warnings, warnings_seen)
@@ -197,8 +198,8 @@ def signature():
     return i8(
         i8, i8, i8, i8, u64[::1], u64, u64,
         v8, v8, v8, v8, v8, i4[:], vi, vi, vi, vi, v8,
-        vi, v8, u64[::1], v8, v8, v8, vi, v8, m8, m8, m8,
-        m8, m8, vi, vi, vi, m8, v8, u8[::1], vi,
+        vi, v8, u64[::1], v8, v8, v8, v8, m8, m8, m8,
+        m8, m8, v8, v8, vi, m8, v8, u8[::1], vi,
     )  # fmt: skip
 
 
