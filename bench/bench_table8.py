@@ -94,6 +94,9 @@ def main() -> None:
     )
     left_out = sorted((set(base) | set(mine)) - set(keep))
     print(f"Table VIII sample: every {args.every}th ellipse, kept {keep}; left out (start moved): {left_out}")
+    for tree in trees.values():  # untimed: numba compiles (or loads) each tree's laws in its workers
+        with tempfile.TemporaryDirectory() as store:
+            child(tree, "sweep", str(args.every), store, json.dumps(keep[:1]))
     walls: dict[str, list[float]] = {name: [] for name in trees}
     runs, loads = 0, []
     for _ in range(args.repeats):

@@ -38,7 +38,8 @@ def _fly(scenario, controller: str, monkeypatch, *, compiled: bool, duration: fl
         return out
 
     monkeypatch.setattr(segment.Segment, "run", counted)
-    result = runner.run_scenario(scenario, make_controller(controller, scenario), plant="mujoco", seed=3)
+    flown = make_controller(controller, scenario) if isinstance(controller, str) else controller
+    result = runner.run_scenario(scenario, flown, plant="mujoco", seed=3)
     return result, sum(steps)
 
 
@@ -107,3 +108,89 @@ def test_runs_the_segment_cannot_fly_stay_on_the_python_loop(monkeypatch):
                                  (get_scenario("race1"), "nmpc")):  # fmt: skip
         _, steps = _fly(scenario, controller, monkeypatch, compiled=True, duration=0.5)
         assert steps == 0, (scenario.name, controller)
+
+
+class _ScriptedController:
+    """A controller with its own compiled tick (the contract of testbed/core/compiled_steps.py, not
+    the cascade's): hover speeds, then at call ``bad_at`` the command ``bad``, held after; its
+    Python ``compute`` runs the same tick function, so either loop flies the same commands."""
+
+    name = "scripted"
+    period = 0.002
+
+    def __init__(self, hover: float, bad_at: int, bad: float) -> None:
+        import numba
+
+        def tick_fn(tick, t, measurement, command, row, workspace, parameters):
+            if tick % 5 == 0:  # a "Python call" every fifth: the segment hands it back
+                return 2 if workspace[3] > 0.0 else 1
+            value = workspace[2] if tick >= workspace[1] else workspace[0]
+            for i in range(4):
+                command[i] = value
+            row[0] = float(tick)
+            row[1] = measurement[0]
+            return 1
+
+        self._fn = numba.njit(tick_fn)
+        self._workspace = np.array([hover, float(bad_at), bad, 1.0])
+        self._tick = 0
+        self._command = None
+
+    def reset(self, *, t0, measurement, reference) -> None:
+        self._tick, self._command = 0, None
+
+    def compute(self, t, measurement, reference):
+        from testbed.core import Command
+
+        stacked = np.concatenate(list(measurement.filtered.values()))
+        command, row = np.zeros(4), np.zeros(2)
+        self._workspace[3] = 0.0  # the Python call: no hand-back
+        self._fn(self._tick, t, stacked, command, row, self._workspace, np.zeros(1, np.uint8))
+        self._workspace[3] = 1.0
+        self._tick += 1
+        self._command = Command(command, {"tick": row[0], "ax": row[1]})
+        return self._command
+
+    def compiled_tick(self, channels):
+        from testbed.core.compiled_steps import CompiledTick
+
+        if next(iter(channels.values())).start != 0:
+            return None
+        return CompiledTick(self._fn, self._workspace, np.zeros(1, np.uint8), 2, self._prepare, self._finish)
+
+    def _prepare(self) -> int:
+        return self._tick
+
+    def _finish(self, times, kinds, rows):
+        from testbed.core import Command
+
+        self._tick += len(kinds)
+        info, infos, j = self._command.info, [], 0
+        for kind in kinds:
+            if kind == 1:
+                info = {"tick": float(rows[j, 0]), "ax": float(rows[j, 1])}
+                self._command = Command(np.full(4, self._workspace[0 if rows[j, 0] < self._workspace[1] else 2]), info)
+                j += 1
+            infos.append(info)
+        return self._command, infos
+
+
+@pytest.mark.parametrize(
+    "bad, status",
+    [
+        (float("nan"), "CONTROLLER_ERROR"),  # refused by the plant's command check (inside a segment)
+        (0.0, "CRASHED"),  # accepted (the lowest speed), and the vehicle falls to the floor
+    ],
+)
+def test_a_controller_of_its_own_ends_the_run_where_the_python_loop_does(bad, status, monkeypatch):
+    """The contract flown by a controller that is not the cascade: a command the plant refuses at
+    call 37 (an odd call, so inside a segment) and a fall to the floor end both loops at the same
+    step with the same status, reason and series."""
+    scenario = dataclasses.replace(get_scenario("race1"), duration=2.0)
+    p = scenario.plant_params
+    bad = bad if bad != bad else max(bad, p.rotor_speed_min)  # NaN as it is; else the lowest speed
+    python, _ = _fly(scenario, _ScriptedController(p.hover_rotor_speed, 37, bad), monkeypatch, compiled=False)
+    compiled, steps = _fly(scenario, _ScriptedController(p.hover_rotor_speed, 37, bad), monkeypatch, compiled=True)
+    assert python.status.name == status and steps > 30
+    assert (compiled.status, compiled.reason) == (python.status, python.reason)
+    assert _same_series(python, compiled) == []
