@@ -44,6 +44,18 @@ from testbed.core.quadrotor_params import QuadrotorParams
 log = logging.getLogger(__name__)
 
 
+# what an INDI sample reports (Command.info) from the tick's outputs (native.Y): one spec for the
+# info dicts of the Python calls and the info columns of the compiled segment's rows
+_SAMPLE_INFO = (
+    ("thrust_cmd", "thrust"),
+    ("thrust_nmpc", "thrust_nmpc"),
+    ("force_ext", "force_ext"),
+    ("torque_ext", "torque_ext"),
+    ("alloc_saturated", "saturated"),
+)
+_SETS_INFO = ("rate_bound_min", "rate_floor_hit", "u_hi_tightened")  # the tightened sets' report
+
+
 class NMPCController:
     """``nmpc``: the NMPC alone, thrusts straight to the rotors (100 Hz, held)."""
 
@@ -223,16 +235,25 @@ class _IndiCascade:
         """The info of an INDI sample from the tick's outputs ``y`` (``v``: the same as floats), its
         residues and saturation flag."""
         Y = native.Y
-        info = {
-            "thrust_cmd": v[Y["thrust"]],
-            "thrust_nmpc": v[Y["thrust_nmpc"]],
-            "force_ext": y[Y["force_ext"]].copy(),
-            "torque_ext": torque_ext,
-            "alloc_saturated": saturated,
-        }
+        info = {name: v[Y[out]] if type(Y[out]) is int else y[Y[out]].copy() for name, out in _SAMPLE_INFO}
+        info["torque_ext"], info["alloc_saturated"] = torque_ext, saturated
         triggered = bool(v[Y["triggered"]]) if self._tilt_prioritised else None
         info.update(self._residue_info(t, tau_res, u_res, triggered))
         return info
+
+    def _info_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The info of the samples of the compiled segment's ``rows`` (k, laws.ROW_SIZE), as columns:
+        what :meth:`_sample_info` gives each on the exact path."""
+        Y = native.Y
+        columns = {name: rows[:, Y[out]] for name, out in _SAMPLE_INFO}
+        columns.update(self._residue_columns(rows))
+        return columns
+
+    def _residue_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        return {}
+
+    def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
+        """The residues of the compiled segment's samples at ``times`` [s], rows (k, laws.ROW_SIZE)."""
 
     # --- the compiled segment (testbed/core/compiled_steps.py) ------------------------------
     _SEGMENT_CHANNELS = ("accelerometer", "gyro", "rotor_speed", "attitude")  # the order of laws.W_CHANNELS
@@ -254,36 +275,33 @@ class _IndiCascade:
             fn=laws.cascade_tick,
             workspace=W,
             parameters=self.native.parameters.view(np.uint8),
-            row_size=laws.Y_SIZE,
+            row_size=laws.ROW_SIZE,
             prepare=self._segment_prepare,
             finish=self._segment_finish,
+            info_columns=self._info_columns,
         )
 
     def _segment_prepare(self) -> int:
-        self.nmpc.write_plan(self.native.workspace)
+        W = self.native.workspace
+        self.nmpc.write_plan(W)
+        W[laws.W_SETS : laws.W_SETS + 3] = self._sets_report()
         return self._tick
 
-    def _segment_finish(self, times: list[float], kinds: list[int], rows: np.ndarray) -> tuple[Command, list[dict]]:
-        """The segment's calls into the Python objects: the call count, the residues' record (through
-        the info of each new command) and the command held; -> (that command, each call's info).
-        The rows' values are read once, as floats and as one private copy the info's arrays view."""
+    def _sets_report(self) -> tuple[float, float, float]:
+        """What the samples report of the current tightened sets (NaN: none)."""
+        return (math.nan, math.nan, math.nan)
+
+    def _segment_finish(self, times: list[float], kinds: list[int], rows: np.ndarray) -> tuple[Command, None]:
+        """The segment's calls into the Python objects: the call count, the residues' record and the
+        command held (its info from :meth:`_info_columns`, as the log takes the rest); -> (that
+        command, None)."""
         self._tick += len(kinds)
-        info = self._command.info
-        infos = []
         if rows.shape[0]:
-            block, values = rows.copy(), rows.tolist()
-            Y, j = native.Y, 0
-            for t, kind in zip(times, kinds):
-                if kind == TICK_NEW:
-                    y, v = block[j], values[j]
-                    info = self._sample_info(t, y, v, y[Y["torque_ext"]], v[Y["tau_res"]], v[Y["u_res"]],
-                                             v[Y["saturated"]])  # fmt: skip
-                    j += 1
-                infos.append(info)
-            self._command = Command(block[j - 1, Y["omega"]], info)
-        else:
-            infos = [info] * len(kinds)
-        return self._command, infos
+            self._record_residues([t for t, kind in zip(times, kinds) if kind == TICK_NEW], rows)
+            last = self._info_columns(rows[-1:])
+            info = {name: c[0].item() if c.ndim == 1 else c[0].copy() for name, c in last.items()}
+            self._command = Command(rows[-1, native.Y["omega"]].copy(), info)
+        return self._command, None
 
     def _saturated(self, omega: np.ndarray) -> float:
         """1.0 where a rotor command sits on a speed bound (the allocation's ``n_saturated > 0``)."""
@@ -335,11 +353,12 @@ class TightlyCoupledController(_IndiCascade):
         bound = sets.rate.bound
         # what every INDI sample until the next solve reports of these sets (computed once here;
         # on Python floats and tuples: each numpy call on these short arrays costs more than the work)
-        self._sets_info = {
-            "rate_bound_min": min(bound.tolist()),  # = float(bound.min()) of the finite bounds
-            "rate_floor_hit": float(True in sets.rate.floor_hit.tolist()),  # = .any() of the bool array
-            "u_hi_tightened": sets.inputs.hi,
-        }
+        report = (
+            min(bound.tolist()),  # = float(bound.min()) of the finite bounds
+            float(True in sets.rate.floor_hit.tolist()),  # = .any() of the bool array
+            sets.inputs.hi,
+        )
+        self._sets_info = dict(zip(_SETS_INFO, report))
         if self.config.input_set == "nominal":
             return {"rate_bound": bound[1:]}
         lo, hi = sets.inputs.lo, sets.inputs.hi
@@ -354,6 +373,21 @@ class TightlyCoupledController(_IndiCascade):
         )
         u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=setpoint.thrusts)
         return self._residue_info(t, tau_res, u_res, None if cmd.tilt is None else cmd.tilt.triggered)
+
+    def _sets_report(self) -> tuple[float, float, float]:
+        return tuple(self._sets_info.get(name, math.nan) for name in _SETS_INFO)
+
+    def _residue_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`_residue_info`'s keys as columns of the segment's rows (the residues recorded apart)."""
+        columns = {"tau_res": rows[:, laws.Y_TAU_RES], "u_res": rows[:, laws.Y_U_RES]}
+        columns.update({name: rows[:, laws.ROW_SETS + i] for i, name in enumerate(_SETS_INFO)})
+        columns["tilt_triggered"] = rows[:, laws.Y_TRIGGERED]
+        return columns
+
+    def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
+        update = self.tightener.update
+        for t, tau, u in zip(times, rows[:, laws.Y_TAU_RES].tolist(), rows[:, laws.Y_U_RES].tolist()):
+            update(t=t, torque_residue=tau, input_residue=u)
 
     def _residue_info(self, t: float, tau_res: float, u_res: float, triggered: bool | None) -> dict:
         """Record the residues (41)-(42) of the sample at t; -> their info and the current sets'."""

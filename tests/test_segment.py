@@ -194,3 +194,52 @@ def test_a_controller_of_its_own_ends_the_run_where_the_python_loop_does(bad, st
     assert python.status.name == status and steps > 30
     assert (compiled.status, compiled.reason) == (python.status, python.reason)
     assert _same_series(python, compiled) == []
+
+
+@pytest.mark.parametrize(
+    "plan",
+    [
+        [("d", 0), ("r", [2, 2]), ("d", 1), ("r", [5, 0]), ("d", 2)],  # rows 2 and 2: a held call
+        [("r", [1]), ("d", 0), ("r", [3, 4, 4]), ("d", 1)],  # the rows first
+    ],
+)
+def test_info_rows_give_the_columns_their_dicts_would(plan):
+    """The info log with some updates as rows of a source (the segment's) against the same updates
+    as dicts: every column to the bit, the keys in the same order, NaN and "" where an update lacks
+    a key, booleans as floats, a key only the rows have placed after the dict keys of that update."""
+    from testbed.harness.loop import _InfoLog
+
+    rng = np.random.default_rng(0)
+    table = rng.normal(size=(6, 5))
+
+    def source(rows):
+        return {"a": table[rows, 0], "v": table[rows, 1:4], "only_rows": table[rows, 4]}
+
+    def as_dict(row):
+        return {"a": float(table[row, 0]), "v": table[row, 1:4].copy(), "only_rows": float(table[row, 4])}
+
+    dict_updates = [
+        {"status": "ok", "a": 1.0, "v": np.ones(3), "flag": True},
+        {"status": "fallback", "flag": False},
+        {"a": 2.0},
+    ]
+    merged, reference = _InfoLog(), _InfoLog()
+    t = 0.0
+    for kind, what in plan:
+        if kind == "d":
+            merged.add(t, dict_updates[what])
+            reference.add(t, dict_updates[what])
+            t += 0.002
+            continue
+        times = [t + 0.002 * i for i in range(len(what))]
+        merged.add_rows(times, np.array(what), source)
+        for time, row in zip(times, what):
+            reference.add(time, as_dict(row))
+        t = times[-1] + 0.002
+    got, want = merged.arrays(), reference.arrays()
+    assert list(got) == list(want)
+    for key in want:
+        assert got[key].dtype == want[key].dtype, key
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    with pytest.raises(Exception, match="one source"):
+        merged.add_rows([1.0], np.array([0]), lambda rows: source(rows))

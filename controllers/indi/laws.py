@@ -584,12 +584,16 @@ def indi_sample(P, S, X, Y, specific_force, rate, rotor_speed, quat, thrusts, pl
 # The cascade's calls between its NMPC solves, as the loop's compiled segment runs them
 # (testbed/core/compiled_steps.py). W, the workspace: [NMPC every, INDI every (calls), t_solved [s],
 # the plan's stage length [s], the offsets of f_B, Ω, ω, q in the measurement (4), u_0 (4) [N], the
-# plan's states x_0, x_1 (13 each), then S, X and Y of the tick].
+# plan's states x_0, x_1 (13 each), what the samples report of the current tightened sets (3: the
+# cascade's, NaN where it has none), then S, X and Y of the tick]. A segment's row: Y, then those 3.
 W_NMPC_EVERY, W_INDI_EVERY, W_T_SOLVED, W_STAGE_DT, W_CHANNELS, W_U0, W_X0, W_X1 = 0, 1, 2, 3, 4, 8, 12, 25
-W_S = 38
+W_SETS = 38
+W_S = 41
 W_X = W_S + S_SIZE
 W_Y = W_X + X_SIZE
 W_SIZE = W_Y + Y_SIZE
+ROW_SETS = Y_SIZE
+ROW_SIZE = Y_SIZE + 3
 CALL_NMPC, CALL_HELD, CALL_INDI = 0, 1, 2  # what a cascade call does (call_role)
 SEGMENT_HELD, SEGMENT_NEW, SEGMENT_EXIT = 0, 1, 2  # = testbed.core.compiled_steps.TICK_*
 
@@ -611,7 +615,8 @@ def plan_fraction(t, t_solved, stage_dt) -> float:
 def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
     """The cascade's call ``tick`` at ``t`` [s] on the filtered measurement (n,) (channels stacked),
     for the compiled segment: SEGMENT_HELD, or SEGMENT_NEW with the rotor command ω_c (4,) in
-    ``command`` and the tick's outputs Y in ``row`` (Y_SIZE,) (an INDI sample on its exact path,
+    ``command`` and the tick's outputs Y and the sets' report in ``row`` (ROW_SIZE,) (an INDI
+    sample on its exact path,
     :func:`indi_sample`), or SEGMENT_EXIT (an NMPC solve, the saturated path, an invalid input:
     the Python call does it, with S as it was). ``B``: the parameter record's bytes."""
     role = call_role(tick, int(W[W_NMPC_EVERY]), int(W[W_INDI_EVERY]))
@@ -635,6 +640,8 @@ def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
         command[i] = Y[Y_OMEGA + i]
     for i in range(Y_SIZE):
         row[i] = Y[i]
+    for i in range(3):
+        row[ROW_SETS + i] = W[W_SETS + i]
     return SEGMENT_NEW
 
 

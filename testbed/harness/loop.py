@@ -67,11 +67,24 @@ class _InfoLog:
 
     def __init__(self) -> None:
         self.time: list[float] = []
-        self._rows: list[dict[str, Any]] = []
+        self._rows: list[dict[str, Any]] = []  # the dicts of the updates logged by add()
+        # updates logged by add_rows(): (index of the first, rows (k,)) each, and their columns' source
+        self._blocks: list[tuple[int, np.ndarray]] = []
+        self._source: Callable[[np.ndarray], dict[str, np.ndarray]] | None = None
 
     def add(self, t: float, info: dict[str, Any]) -> None:
         self.time.append(t)
         self._rows.append(info)
+
+    def add_rows(self, times: list[float], rows: np.ndarray, source: Callable[[np.ndarray], dict[str, np.ndarray]]):
+        """Updates whose info are rows of ``source`` (the compiled segment's: ``source(rows)`` ->
+        name -> (k,) or (k, d) float64 columns, the values their dicts would have had): their
+        times [s] and the row of each (k,)."""
+        if self._source is not None and source is not self._source:
+            raise TestbedError("one run's info rows come from one source (its compiled segment)")
+        self._blocks.append((len(self.time), rows))
+        self._source = source
+        self.time.extend(times)
 
     @classmethod
     def _value(cls, value: Any) -> Any:
@@ -95,8 +108,11 @@ class _InfoLog:
 
     @property
     def values(self) -> dict[str, list[Any]]:
-        """Key -> one entry per update (None where the update did not report it), keys in the
-        order they first appeared."""
+        """Key -> one entry per update logged by :meth:`add` (None where the update did not report
+        it), keys in the order they first appeared."""
+        return {key: column for key, (column, _) in self._ordered(self._keys()).items()}
+
+    def _keys(self) -> dict[str, None]:
         keys: dict[str, None] = {}
         seen: set[frozenset] = set()
         for row in self._rows:
@@ -105,26 +121,67 @@ class _InfoLog:
                 continue
             seen.add(shape)
             keys.update(dict.fromkeys(row))
+        return keys
+
+    def _ordered(self, keys) -> dict[str, tuple[list[Any], int]]:
+        """Key -> (its column, the first update with a kept value), in the order each first had a
+        kept value; within one update, in that update's order (keys never kept left out)."""
         columns = {key: self._column(key) for key in keys}
         first = {key: next((i for i, v in enumerate(c) if v is not None), -1) for key, c in columns.items()}
-        # in the order each first had a kept value; within one update, in that update's order
         order = sorted(
             (key for key in columns if first[key] >= 0),
             key=lambda key: (first[key], list(self._rows[first[key]]).index(key)),
         )
-        return {key: columns[key] for key in order}
+        return {key: (columns[key], first[key]) for key in order}
 
     def arrays(self) -> dict[str, np.ndarray]:
+        if self._blocks:
+            return self._merged_arrays()
         out = {"ctrl_time": np.asarray(self.time)}
-        for key, column in self.values.items():
-            sample = next((v for v in column if v is not None), None)
-            if isinstance(sample, str):
-                out[f"ctrl_{key}"] = np.array(["" if v is None else v for v in column])
-            elif np.ndim(sample) == 0:  # numbers (booleans made floats): float(v) each, in one conversion
-                out[f"ctrl_{key}"] = np.array([np.nan if v is None else v for v in column], dtype=float)
-            else:  # arrays (lists, tuples) of one shape: float rows, a NaN row where an update lacks the key
-                missing = np.full(np.shape(sample), np.nan)
-                out[f"ctrl_{key}"] = np.array([missing if v is None else v for v in column], dtype=float)
+        for key, (column, _) in self._ordered(self._keys()).items():
+            out[f"ctrl_{key}"] = self._as_array(column)
+        return out
+
+    @staticmethod
+    def _as_array(column: list[Any]) -> np.ndarray:
+        sample = next((v for v in column if v is not None), None)
+        if isinstance(sample, str):
+            return np.array(["" if v is None else v for v in column])
+        if np.ndim(sample) == 0:  # numbers (booleans made floats): float(v) each, in one conversion
+            return np.array([np.nan if v is None else v for v in column], dtype=float)
+        # arrays (lists, tuples) of one shape: float rows, a NaN row where an update lacks the key
+        missing = np.full(np.shape(sample), np.nan)
+        return np.array([missing if v is None else v for v in column], dtype=float)
+
+    def _merged_arrays(self) -> dict[str, np.ndarray]:
+        """:meth:`arrays` where rows were logged too: the dicts' columns (as :meth:`arrays` makes
+        them) and the rows' columns, each at its updates; a key one kind lacks NaN ("" for strings)
+        there. Keys in the order they first had a value (a block's in its source's order, after a
+        dict update's of the same update)."""
+        n = len(self.time)
+        at_rows = np.zeros(n, dtype=bool)
+        for start, rows in self._blocks:
+            at_rows[start : start + rows.shape[0]] = True
+        row_updates, dict_updates = np.flatnonzero(at_rows), np.flatnonzero(~at_rows)
+        from_rows = self._source(np.concatenate([rows for _, rows in self._blocks]))
+        from_dicts = self._ordered(self._keys())
+        first: dict[str, tuple[int, int]] = {key: (int(dict_updates[i]), 0) for key, (_, i) in from_dicts.items()}
+        for position, key in enumerate(from_rows):  # every row has every key of its source
+            first[key] = min(first.get(key, (n, 0)), (int(row_updates[0]), 1 + position))
+        out = {"ctrl_time": np.asarray(self.time)}
+        for key in sorted(first, key=first.__getitem__):  # stable: a dict update's keys in its own order
+            part = self._as_array(from_dicts[key][0]) if key in from_dicts else None
+            rows = from_rows.get(key)
+            sample = part if part is not None else rows
+            if sample.dtype.kind == "U":
+                column = np.full(n, "", dtype=sample.dtype)
+            else:
+                column = np.full((n, *sample.shape[1:]), np.nan)
+            if part is not None:
+                column[dict_updates] = part
+            if rows is not None:
+                column[row_updates] = rows
+            out[f"ctrl_{key}"] = column
         return out
 
 

@@ -31,7 +31,14 @@ from typing import Any
 import numpy as np
 
 from testbed.core import Command, Measurement
-from testbed.core.compiled_steps import STAGE_LOG, STAGE_SENSE, STAGE_STEP, CompiledPlantSteps, CompiledTick
+from testbed.core.compiled_steps import (
+    STAGE_LOG,
+    STAGE_SENSE,
+    STAGE_STEP,
+    TICK_NEW,
+    CompiledPlantSteps,
+    CompiledTick,
+)
 from testbed.harness.segment_steps import run_steps
 
 
@@ -142,6 +149,7 @@ class Segment:
         self._block: MeasurementBlock | None = None  # the last block handed out, and where it starts
         self._block_start = 0
         self._measurement: Measurement | None = None  # the last one a segment made
+        self._info_source = self._info_columns  # (one bound method: the log checks it is one source)
         self.steps = 0  # physics steps run compiled
 
     @classmethod
@@ -215,14 +223,26 @@ class Segment:
             meas_rows.append(self._block)
             measurement = self._last_measurement(meas_time[-1], raw[-1], filtered[-1])
         if c1 > c0:
-            call_times = self._called_at[c0:c1].tolist()
-            command, infos = tick.finish(call_times, self._kinds[c0:c1].tolist(), self._rows[n0:n1])
-            add = info_log.add
-            for t, info in zip(call_times, infos):
-                add(t, info)
+            held_info = command.info  # what the calls before the segment's first new command report
+            call_times, kinds = self._called_at[c0:c1].tolist(), self._kinds[c0:c1].tolist()
+            command, infos = tick.finish(call_times, kinds, self._rows[n0:n1])
+            if infos is None:  # the calls from the first new command on: rows of the info's columns
+                first = kinds.index(TICK_NEW) if n1 > n0 else len(kinds)
+                for t in call_times[:first]:
+                    info_log.add(t, held_info)
+                if n1 > n0:
+                    rows = n0 - 1 + np.cumsum(self._kinds[c0 + first : c1] == TICK_NEW)
+                    info_log.add_rows(call_times[first:], rows, self._info_source)
+            else:
+                for t, info in zip(call_times, infos):
+                    info_log.add(t, info)
         # a command the segment's check refused: the plant's own step checks it again and says why
         p.adopt(None if stage == STAGE_STEP else command)
         return k_end, stage, measurement, command
+
+    def _info_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The info columns of the controller's rows ``rows`` (indices into the run's buffer)."""
+        return self._tick.info_columns(self._rows[rows])
 
     def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:
         """The Measurement the controller's Python call gets: the channels as views of the rows."""
