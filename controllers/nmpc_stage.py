@@ -147,8 +147,7 @@ class NmpcStage:
         sol = self.solution
         workspace[laws.W_T_SOLVED], workspace[laws.W_STAGE_DT] = self.t_solved, self._dt
         workspace[laws.W_U0 : laws.W_U0 + 4] = sol.u_plan[0]
-        workspace[laws.W_X0 : laws.W_X0 + 13] = sol.x_plan[0]
-        workspace[laws.W_X1 : laws.W_X1 + 13] = sol.x_plan[1]
+        workspace[laws.W_X0 : laws.W_X1 + 13] = sol.x_plan[:2].reshape(26)  # x_0 then x_1 (W_X1 = W_X0 + 13)
 
     def info(self, sol: NMPCSolution) -> dict:
         return {

@@ -20,6 +20,7 @@ controllers get exactly the same sensors, filters, NMPC and allocation.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Mapping
@@ -38,7 +39,7 @@ from controllers.indi import (
 from controllers.nmpc_stage import NmpcStage, _signals_from
 from controllers.tightening import ConstraintTightener, input_residue, torque_residue
 from testbed.core import Command, Measurement
-from testbed.core.compiled_steps import TICK_NEW, CompiledTick
+from testbed.core.compiled_steps import CompiledTick
 from testbed.core.quadrotor_params import QuadrotorParams
 
 log = logging.getLogger(__name__)
@@ -243,14 +244,19 @@ class _IndiCascade:
 
     def _info_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         """The info of the samples of the compiled segment's ``rows`` (k, laws.ROW_SIZE), as columns:
-        what :meth:`_sample_info` gives each on the exact path."""
-        Y = native.Y
-        columns = {name: rows[:, Y[out]] for name, out in _SAMPLE_INFO}
-        columns.update(self._residue_columns(rows))
-        return columns
+        what :meth:`_sample_info` gives each on the exact path (:meth:`_row_info`: one of them)."""
+        return {name: rows[:, where] for name, where in self._info_spec}
 
-    def _residue_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
+    def _row_info(self, row: np.ndarray) -> dict:
+        """The info of one row of the compiled segment (laws.ROW_SIZE,), from :attr:`_info_spec`."""
+        v = row.tolist()
+        return {name: v[where] if type(where) is int else row[where].copy() for name, where in self._info_spec}
+
+    @functools.cached_property
+    def _info_spec(self) -> tuple[tuple[str, int | slice], ...]:
+        """Where each info key of an exact-path sample sits in a segment row, in the info's order."""
+        Y = native.Y
+        return tuple((name, Y[out]) for name, out in _SAMPLE_INFO)
 
     def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
         """The residues of the compiled segment's samples at ``times`` [s], rows (k, laws.ROW_SIZE)."""
@@ -291,16 +297,14 @@ class _IndiCascade:
         """What the samples report of the current tightened sets (NaN: none)."""
         return (math.nan, math.nan, math.nan)
 
-    def _segment_finish(self, times: list[float], kinds: list[int], rows: np.ndarray) -> tuple[Command, None]:
+    def _segment_finish(self, calls: int, times: list[float], rows: np.ndarray) -> tuple[Command, None]:
         """The segment's calls into the Python objects: the call count, the residues' record and the
-        command held (its info from :meth:`_info_columns`, as the log takes the rest); -> (that
-        command, None)."""
-        self._tick += len(kinds)
+        command held; -> (that command, None: the log takes the rows' :meth:`_info_columns`)."""
+        self._tick += calls
         if rows.shape[0]:
-            self._record_residues([t for t, kind in zip(times, kinds) if kind == TICK_NEW], rows)
-            last = self._info_columns(rows[-1:])
-            info = {name: c[0].item() if c.ndim == 1 else c[0].copy() for name, c in last.items()}
-            self._command = Command(rows[-1, native.Y["omega"]].copy(), info)
+            self._record_residues(times, rows)
+            last = rows[-1]
+            self._command = Command(last[native.Y["omega"]].copy(), self._row_info(last))
         return self._command, None
 
     def _saturated(self, omega: np.ndarray) -> float:
@@ -377,12 +381,17 @@ class TightlyCoupledController(_IndiCascade):
     def _sets_report(self) -> tuple[float, float, float]:
         return tuple(self._sets_info.get(name, math.nan) for name in _SETS_INFO)
 
-    def _residue_columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        """:meth:`_residue_info`'s keys as columns of the segment's rows (the residues recorded apart)."""
-        columns = {"tau_res": rows[:, laws.Y_TAU_RES], "u_res": rows[:, laws.Y_U_RES]}
-        columns.update({name: rows[:, laws.ROW_SETS + i] for i, name in enumerate(_SETS_INFO)})
-        columns["tilt_triggered"] = rows[:, laws.Y_TRIGGERED]
-        return columns
+    @functools.cached_property
+    def _info_spec(self) -> tuple[tuple[str, int | slice], ...]:
+        """The sample's keys, then :meth:`_residue_info`'s: the residues, the sets' report, the trigger."""
+        sets = tuple((name, laws.ROW_SETS + i) for i, name in enumerate(_SETS_INFO))
+        return (
+            *super()._info_spec,
+            ("tau_res", laws.Y_TAU_RES),
+            ("u_res", laws.Y_U_RES),
+            *sets,
+            ("tilt_triggered", laws.Y_TRIGGERED),
+        )
 
     def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
         update = self.tightener.update

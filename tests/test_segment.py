@@ -161,17 +161,13 @@ class _ScriptedController:
     def _prepare(self) -> int:
         return self._tick
 
-    def _finish(self, times, kinds, rows):
+    def _finish(self, calls, times, rows):
         from testbed.core import Command
 
-        self._tick += len(kinds)
-        info, infos, j = self._command.info, [], 0
-        for kind in kinds:
-            if kind == 1:
-                info = {"tick": float(rows[j, 0]), "ax": float(rows[j, 1])}
-                self._command = Command(np.full(4, self._workspace[0 if rows[j, 0] < self._workspace[1] else 2]), info)
-                j += 1
-            infos.append(info)
+        self._tick += calls
+        infos = [{"tick": float(row[0]), "ax": float(row[1])} for row in rows]
+        for row, info in zip(rows, infos):
+            self._command = Command(np.full(4, self._workspace[0 if row[0] < self._workspace[1] else 2]), info)
         return self._command, infos
 
 

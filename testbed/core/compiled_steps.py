@@ -50,20 +50,21 @@ class CompiledTick:
     """A controller's calls between its Python ones, as one compiled function (module docstring).
 
     ``prepare()`` runs before each segment (it writes into ``workspace`` what its Python calls
-    changed) and returns the next call's ``tick`` index; ``finish(times, kinds, rows)`` runs after
-    it with the segment's calls (their times [s] and TICK_HELD/TICK_NEW kinds, two lists of n, and
-    the rows (m, row_size) of the m new commands), brings the controller's Python objects up to
-    date and returns the command now held and the ``Command.info`` of every call (n dicts), or
-    None where ``info_columns`` is given: ``info_columns(rows)`` (k, row_size) -> the info of those
-    rows' commands as columns (name -> (k,) or (k, d) float64, in the info's key order), the
-    values each ``Command.info`` would have had; the log then takes them as they are."""
+    changed) and returns the next call's ``tick`` index; ``finish(calls, times, rows)`` runs after
+    it with the number of calls the segment made and its m new commands (their times [s], a list,
+    and their rows (m, row_size)), brings the controller's Python objects up to date and returns
+    the command now held and each new command's ``Command.info`` (m dicts; a held call reports the
+    info of the command it holds), or None where ``info_columns`` is given: ``info_columns(rows)``
+    (k, row_size) -> the info of those rows' commands as columns (name -> (k,) or (k, d) float64,
+    in the info's key order), the values each ``Command.info`` would have had; the log then takes
+    them as they are."""
 
     fn: Callable[..., int]
     workspace: np.ndarray  # float64 (w,)
     parameters: np.ndarray  # uint8 (p,)
     row_size: int
     prepare: Callable[[], int]
-    finish: Callable[[list[float], list[int], np.ndarray], tuple[Command, list[dict] | None]]
+    finish: Callable[[int, list[float], np.ndarray], tuple[Command, list[dict] | None]]
     info_columns: Callable[[np.ndarray], dict[str, np.ndarray]] | None = None
 
 

@@ -35,7 +35,6 @@ from testbed.core.compiled_steps import (
     STAGE_LOG,
     STAGE_SENSE,
     STAGE_STEP,
-    TICK_NEW,
     CompiledPlantSteps,
     CompiledTick,
 )
@@ -116,6 +115,7 @@ class Segment:
         self._plant, self._tick = plant, tick
         self._slices = dict(suite._slices)
         self._names = tuple(self._slices)
+        self._slice_list = list(self._slices.values())
         reads = [plant.reading_gather[name] for name in self._names]
         self._read = (np.concatenate([s for s, _ in reads]), np.concatenate([i for _, i in reads]))
         self._bias = np.ascontiguousarray(suite._bias, dtype=float)
@@ -141,9 +141,10 @@ class Segment:
         self._raw, self._filtered = np.zeros((n_meas, dim)), np.zeros((n_meas, dim))
         self._measured_at = np.zeros(n_meas)  # [s]
         self._called_at = np.zeros(n_steps + 1)  # [s]
-        self._kinds = np.zeros(n_steps + 1, dtype=np.int64)
+        self._held = np.zeros(n_steps + 1, dtype=np.int64)  # the row of the command each call holds
+        self._new_at = np.zeros(n_steps + 2)  # [s], each new command's time
         self._rows = np.zeros((n_steps + 2, tick.row_size))
-        self._out = np.zeros(5, dtype=np.int64)
+        self._out = np.zeros(6, dtype=np.int64)
         self._command = np.zeros(4)
         self._counts = (0, 0, 0)  # measurements, calls and new commands the segments have logged
         self._block: MeasurementBlock | None = None  # the last block handed out, and where it starts
@@ -207,10 +208,10 @@ class Segment:
             p.data_address, p.qpos, p.qvel, p.act, p.sensordata, p.ctrl, p.warnings, p.state_gather[0],
             p.state_gather[1], self._read[0], self._read[1], self._bias, self._ints, self._reals, self._filter_ptrs,
             self._x, y, self._command, times, states, commands, self._checked, self._raw,
-            self._filtered, self._measured_at, self._called_at, self._kinds, self._rows, tick.workspace,
+            self._filtered, self._measured_at, self._called_at, self._held, self._new_at, self._rows, tick.workspace,
             tick.parameters, out,
         )  # fmt: skip
-        k_end, stage, m1, c1, n1 = out.tolist()
+        k_end, stage, m1, c1, n1, leading = out.tolist()
         self._counts = (m1, c1, n1)
         self.steps += k_end - k
         if m1 > m0:
@@ -224,18 +225,16 @@ class Segment:
             measurement = self._last_measurement(meas_time[-1], raw[-1], filtered[-1])
         if c1 > c0:
             held_info = command.info  # what the calls before the segment's first new command report
-            call_times, kinds = self._called_at[c0:c1].tolist(), self._kinds[c0:c1].tolist()
-            command, infos = tick.finish(call_times, kinds, self._rows[n0:n1])
-            if infos is None:  # the calls from the first new command on: rows of the info's columns
-                first = kinds.index(TICK_NEW) if n1 > n0 else len(kinds)
-                for t in call_times[:first]:
-                    info_log.add(t, held_info)
-                if n1 > n0:
-                    rows = n0 - 1 + np.cumsum(self._kinds[c0 + first : c1] == TICK_NEW)
-                    info_log.add_rows(call_times[first:], rows, self._info_source)
-            else:
-                for t, info in zip(call_times, infos):
-                    info_log.add(t, info)
+            command, infos = tick.finish(c1 - c0, self._new_at[n0:n1].tolist(), self._rows[n0:n1])
+            call_times = self._called_at[c0:c1].tolist()
+            for t in call_times[:leading]:
+                info_log.add(t, held_info)
+            held = self._held[c0 + leading : c1]  # the rows of the commands the other calls hold
+            if infos is None and n1 > n0:
+                info_log.add_rows(call_times[leading:], held, self._info_source)
+            elif n1 > n0:
+                for t, row in zip(call_times[leading:], held.tolist()):
+                    info_log.add(t, infos[row - n0])
         # a command the segment's check refused: the plant's own step checks it again and says why
         p.adopt(None if stage == STAGE_STEP else command)
         return k_end, stage, measurement, command
@@ -246,9 +245,11 @@ class Segment:
 
     def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:
         """The Measurement the controller's Python call gets: the channels as views of the rows."""
-        names, slices = self._names, self._slices
-        raw_channels = {name: raw[slices[name]] for name in names}
-        filtered_channels = raw_channels if self._filter is None else {name: filtered[slices[name]] for name in names}
+        names, slices = self._names, self._slice_list
+        raw_channels = dict(zip(names, map(raw.__getitem__, slices)))
+        filtered_channels = (
+            raw_channels if self._filter is None else dict(zip(names, map(filtered.__getitem__, slices)))
+        )
         self._measurement = Measurement(time=t, raw=raw_channels, filtered=filtered_channels)
         return self._measurement
 

@@ -26,7 +26,7 @@ from testbed.core.compiled_steps import (
 from testbed.harness.plants import quadrotor_checks as checks
 
 # out[]: the counters run_steps reads and writes
-OUT_STEP, OUT_STAGE, OUT_MEASUREMENTS, OUT_CALLS, OUT_NEW = 0, 1, 2, 3, 4
+OUT_STEP, OUT_STAGE, OUT_MEASUREMENTS, OUT_CALLS, OUT_NEW, OUT_LEADING = 0, 1, 2, 3, 4, 5
 
 DIVERGENCE_MARGIN = 0.999  # the segment hands a check to Python from this fraction of the distance²
 
@@ -35,7 +35,7 @@ def run_steps(
     k, start, n_end, tick, functions, model, data,
     qpos, qvel, act, sensordata, ctrl, warnings, state_source, state_index, read_source, read_index, bias,
     ints, reals, filter_ptrs, x, y, command, times, states, commands, checked,
-    raw, filtered, measured_at, called_at, kinds, rows, workspace, parameters, out,
+    raw, filtered, measured_at, called_at, held, new_at, rows, workspace, parameters, out,
 ):  # fmt: skip
     """The steps ``k`` .. ``n_end - 1`` as the loop body runs them, until one needs Python; step
     ``k`` from the stage ``start`` (STAGE_SENSE, or STAGE_LOG after the controller's Python call).
@@ -49,9 +49,10 @@ def run_steps(
     and those of ``x``, ``y`` (the raw and the filtered stacked measurement (n,); ``y`` the latest
     one on entry). ``command`` (4,): the command held, as logged. The reads (``state_*``,
     ``read_*``): (source FROM_*, index) per value. Writes the logs (``times``, ``states``,
-    ``commands``; the measurements' ``raw``, ``filtered`` rows and times; the calls' times, kinds
-    and new-command rows) at the counters in ``out`` and leaves there the step and the stage
-    (STAGE_*) Python goes on at. -> the stage."""
+    ``commands``; the measurements' ``raw``, ``filtered`` rows and times; the calls' times and the
+    row of the command each holds (-1: the one held on entry); the new commands' rows and times) at
+    the counters in ``out`` and leaves there the step, the stage (STAGE_*) Python goes on at and
+    the number of calls before the first new command. -> the stage."""
     tick_fn = _tick_at(functions[0], functions[1])
     step_fn, forward_fn, filter_fn = _mj_at(functions[2], 0), _mj_at(functions[3], 0), _sos_at(functions[4], 0)
     period, ctrl_steps, check_steps, check_on, sections, warnings_seen = (
@@ -67,6 +68,8 @@ def run_steps(
         reals[6],
     )
     n_meas, n_calls, n_new = out[OUT_MEASUREMENTS], out[OUT_CALLS], out[OUT_NEW]
+    first_new = n_new
+    leading = 0  # calls before this run's first new command
     dim = x.shape[0]
     n_state = state_source.shape[0]
     new_command = np.empty(4)
@@ -106,15 +109,17 @@ def run_steps(
             if kind == TICK_EXIT:
                 stage = STAGE_CONTROL
                 break
-            called_at[n_calls] = t
-            kinds[n_calls] = kind
-            n_calls += 1
             tick += 1
             if kind == TICK_NEW:
+                new_at[n_new] = t
                 n_new += 1
                 for i in range(4):
                     command[i] = new_command[i]
                 fresh = True
+            called_at[n_calls] = t
+            held[n_calls] = n_new - 1 if n_new > first_new else -1
+            leading += n_new == first_new
+            n_calls += 1
         resumed = False
         times[k] = t  # the log
         for j in range(n_state):
@@ -151,7 +156,7 @@ def run_steps(
             break
         k += 1
     out[OUT_STEP], out[OUT_STAGE] = k, stage
-    out[OUT_MEASUREMENTS], out[OUT_CALLS], out[OUT_NEW] = n_meas, n_calls, n_new
+    out[OUT_MEASUREMENTS], out[OUT_CALLS], out[OUT_NEW], out[OUT_LEADING] = n_meas, n_calls, n_new, leading
     return stage
 
 
@@ -199,7 +204,7 @@ def signature():
         i8, i8, i8, i8, u64[::1], u64, u64,
         v8, v8, v8, v8, v8, i4[:], vi, vi, vi, vi, v8,
         vi, v8, u64[::1], v8, v8, v8, v8, m8, m8, m8,
-        m8, m8, v8, v8, vi, m8, v8, u8[::1], vi,
+        m8, m8, v8, v8, vi, v8, m8, v8, u8[::1], vi,
     )  # fmt: skip
 
 
