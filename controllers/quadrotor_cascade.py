@@ -288,14 +288,8 @@ class _IndiCascade:
         )
 
     def _segment_prepare(self) -> int:
-        W = self.native.workspace
-        self.nmpc.write_plan(W)
-        W[laws.W_SETS : laws.W_SETS + 3] = self._sets_report()
+        self.nmpc.write_plan(self.native.workspace)
         return self._tick
-
-    def _sets_report(self) -> tuple[float, float, float]:
-        """What the samples report of the current tightened sets (NaN: none)."""
-        return (math.nan, math.nan, math.nan)
 
     def _segment_finish(self, calls: int, times: list[float], rows: np.ndarray) -> tuple[Command, None]:
         """The segment's calls into the Python objects: the call count, the residues' record and the
@@ -363,6 +357,8 @@ class TightlyCoupledController(_IndiCascade):
             sets.inputs.hi,
         )
         self._sets_info = dict(zip(_SETS_INFO, report))
+        if self.native is not None:  # what the compiled segment's samples report (laws.W_SETS)
+            self.native.workspace[laws.W_SETS : laws.W_SETS + 3] = report
         if self.config.input_set == "nominal":
             return {"rate_bound": bound[1:]}
         lo, hi = sets.inputs.lo, sets.inputs.hi
@@ -377,9 +373,6 @@ class TightlyCoupledController(_IndiCascade):
         )
         u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=setpoint.thrusts)
         return self._residue_info(t, tau_res, u_res, None if cmd.tilt is None else cmd.tilt.triggered)
-
-    def _sets_report(self) -> tuple[float, float, float]:
-        return tuple(self._sets_info.get(name, math.nan) for name in _SETS_INFO)
 
     @functools.cached_property
     def _info_spec(self) -> tuple[tuple[str, int | slice], ...]:

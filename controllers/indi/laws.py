@@ -585,7 +585,8 @@ def indi_sample(P, S, X, Y, specific_force, rate, rotor_speed, quat, thrusts, pl
 # (testbed/core/compiled_steps.py). W, the workspace: [NMPC every, INDI every (calls), t_solved [s],
 # the plan's stage length [s], the offsets of f_B, Ω, ω, q in the measurement (4), u_0 (4) [N], the
 # plan's states x_0, x_1 (13 each), what the samples report of the current tightened sets (3: the
-# cascade's, NaN where it has none), then S, X and Y of the tick]. A segment's row: Y, then those 3.
+# tightly coupled cascade's; unread by the other), then S, X and Y of the tick]. A segment's row: Y,
+# then those 3.
 W_NMPC_EVERY, W_INDI_EVERY, W_T_SOLVED, W_STAGE_DT, W_CHANNELS, W_U0, W_X0, W_X1 = 0, 1, 2, 3, 4, 8, 12, 25
 W_SETS = 38
 W_S = 41
