@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import warnings
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -71,12 +72,21 @@ def _compiled() -> tuple[Any, Any] | None:
     numba = jit._numba()
     if numba is None or not jit.compiled():
         return None
-    from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
-
     from testbed.harness import segment_steps
 
-    segment_steps._bind()
-    compiled = numba.njit(segment_steps.signature(), cache=True)(run_steps)
+    try:  # numba's own helpers for first-class functions (private names: a later numba may move them)
+        from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
+
+        segment_steps._bind()
+        compiled = numba.njit(segment_steps.signature(), cache=True)(run_steps)
+    except (ImportError, AttributeError, numba.core.errors.NumbaError) as exc:
+        warnings.warn(
+            f"the loop's compiled segment is not available on numba {numba.__version__} ({type(exc).__name__}: "
+            f"{exc}): every step runs in Python (the same results, about half the speed)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
 
     def addresses(fn, kind: str) -> tuple[int, int]:
         """(C address, numba address) of a C function (ctypes) or of the compiled tick."""
