@@ -15,8 +15,9 @@ Once through the project's Python objects (``SensorSuite.tick``, ``NativeTick.sa
 plant's command check and step: what ``simulate()`` runs for these steps, less the controller's
 info dict and the NMPC) and once as one numba-compiled loop calling libmujoco and the filter's C
 through ctypes and the INDI law directly. Alternating, 3 repetitions, one compile first; the two
-must give the same bits (printed). Not a fast path the project uses: a measurement for the design
-of the compiled segment (docs/FINDINGS.md F17 round 8).
+must give the same bits (printed). The measurement the design of the loop's compiled segment
+started from (docs/FINDINGS.md F17 round 8); the segment itself is ``testbed/harness/segment.py``,
+timed in the flights by ``bench/bench_loop.py`` (round 9).
 
     .venv/bin/python bench/bench_compiled_segment.py [--steps 7100] [--repeats 3] [--noise]
 

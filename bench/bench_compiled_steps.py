@@ -6,8 +6,9 @@ passive callback installed): ``mj_step`` every step and ``mj_forward`` plus a co
 readings every second step, as the loop's sensor schedule does, with the position and velocity
 logged, once from a Python loop through mujoco's bindings and once from a numba-compiled loop
 calling libmujoco through ctypes (``MjModel._address``, ``MjData._address``). Alternating, 3
-repetitions, one compile first; the two must give the same bits (printed). The project's loop does
-not use this path: it is a measurement for the design, not a fast path.
+repetitions, one compile first; the two must give the same bits (printed). A measurement for the
+design of the loop's compiled segment (``testbed/harness/segment.py``, which calls libmujoco the
+same way), not the segment itself.
 
     .venv/bin/python bench/bench_compiled_steps.py [--steps 7100] [--repeats 3]
 """
