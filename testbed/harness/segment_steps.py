@@ -31,6 +31,17 @@ OUT_STEP, OUT_STAGE, OUT_MEASUREMENTS, OUT_CALLS, OUT_NEW, OUT_LEADING = 0, 1, 2
 DIVERGENCE_MARGIN = 0.999  # the segment hands a check to Python from this fraction of the distance²
 
 
+def _read(source, i, qpos, qvel, act, sensordata) -> float:
+    """The value a gather (source FROM_*, index ``i``) points at."""
+    if source == FROM_QPOS:
+        return qpos[i]
+    if source == FROM_QVEL:
+        return qvel[i]
+    if source == FROM_ACT:
+        return act[i]
+    return sensordata[i]
+
+
 def run_steps(
     k, start, n_end, tick, functions, model, data,
     qpos, qvel, act, sensordata, ctrl, warnings, state_source, state_index, read_source, read_index, bias,
@@ -81,17 +92,7 @@ def run_steps(
         if not resumed and k % period == 0:  # the measurement: the readings after mj_forward, the bias, the filter
             forward_fn(model, data)
             for c in range(dim):
-                source, i = read_source[c], read_index[c]
-                v = (
-                    qpos[i]
-                    if source == FROM_QPOS
-                    else qvel[i]
-                    if source == FROM_QVEL
-                    else act[i]
-                    if source == FROM_ACT
-                    else sensordata[i]
-                )
-                x[c] = v + bias[c]
+                x[c] = _gathered(read_source[c], read_index[c], qpos, qvel, act, sensordata) + bias[c]
             if sections > 0:
                 filter_fn(
                     np.int32(sections), np.int32(dim), filter_ptrs[0], filter_ptrs[1], filter_ptrs[2], filter_ptrs[3]
@@ -123,16 +124,7 @@ def run_steps(
         resumed = False
         times[k] = t  # the log
         for j in range(n_state):
-            source, i = state_source[j], state_index[j]
-            states[k, j] = (
-                qpos[i]
-                if source == FROM_QPOS
-                else qvel[i]
-                if source == FROM_QVEL
-                else act[i]
-                if source == FROM_ACT
-                else sensordata[i]
-            )
+            states[k, j] = _gathered(state_source[j], state_index[j], qpos, qvel, act, sensordata)
         for i in range(4):
             commands[k, i] = command[i]
         if check_on and k % check_steps == 0:  # the divergence check: Python's wherever it may fail
@@ -210,9 +202,12 @@ def signature():
 
 def _bind() -> None:
     """The compiled helpers run_steps calls (only where numba compiles it: segment._compiled)."""
-    global TICK, _tick_at, _mj_at, _sos_at
+    import numba
+
+    global TICK, _tick_at, _mj_at, _sos_at, _gathered
     TICK, mj, sos = _function_types()
     _tick_at, _mj_at, _sos_at = _function_at(TICK), _function_at(mj), _function_at(sos)
+    _gathered = numba.njit(inline="always", cache=True)(_read)
 
 
-TICK = _tick_at = _mj_at = _sos_at = None  # bound by _bind()
+TICK = _tick_at = _mj_at = _sos_at = _gathered = None  # bound by _bind()
