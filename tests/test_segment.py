@@ -15,11 +15,14 @@ import numpy as np
 import pytest
 
 from testbed.app.controller_registry import make_controller
+from testbed.core import jit
 from testbed.harness import runner
 from testbed.harness.scenarios import get_scenario
 from testbed.harness.scenarios.overrides import apply_overrides
 
 pytest.importorskip("numba")
+# the segment exists compiled only (under NUMBA_DISABLE_JIT or in a mutation run the loop is Python's)
+pytestmark = pytest.mark.skipif(not jit.compiled(), reason="numba does not compile here")
 
 
 def _fly(scenario, controller: str, monkeypatch, *, compiled: bool, duration: float | None = None):
