@@ -31,10 +31,29 @@ TOL = 1e-9 * HI
         ([500.0, 500.0, math.inf, 500.0], checks.COMMAND_REFUSED),
         ([500.0, 500.0, 500.0, -math.inf], checks.COMMAND_REFUSED),
         ([1e308, 1e308, 1e308, 1e308], checks.COMMAND_REFUSED),  # the sum overflows
+        ([500.0, 500.0, 500.0, HI + TOL], checks.COMMAND_CLIPPED),  # exactly the tolerance above
     ],
 )
 def test_rotor_command_status(w, status):
     assert checks.rotor_command_status(np.array(w), LO, HI) == status
+
+
+@pytest.mark.parametrize("at", range(4))
+@pytest.mark.parametrize(
+    "bad, status",
+    [
+        (math.nan, checks.COMMAND_REFUSED),
+        (-math.inf, checks.COMMAND_REFUSED),
+        (LO - 2 * TOL, checks.COMMAND_REFUSED),
+        (HI + 2 * TOL, checks.COMMAND_REFUSED),
+        (LO - 0.5 * TOL, checks.COMMAND_CLIPPED),
+        (HI + 0.5 * TOL, checks.COMMAND_CLIPPED),
+    ],
+)
+def test_every_rotor_is_checked(at, bad, status):
+    w = np.full(4, 500.0)
+    w[at] = bad
+    assert checks.rotor_command_status(w, LO, HI) == status
 
 
 def test_clip_rotor_command_is_numpys_clip():
@@ -65,6 +84,7 @@ def _status(qvel=(0.0,) * 6, z=1.0, load_z=math.nan, floor=0.0, warnings=(0, 0),
         ({"z": -5.0, "floor": math.nan}, checks.STATE_OK),  # no floor
         ({"load_z": -0.01}, checks.STATE_FLOOR),
         ({"load_z": 0.5}, checks.STATE_OK),
+        ({"load_z": 0.0}, checks.STATE_OK),  # the payload on the floor is not below it
         ({"warnings": (0, 2), "seen": 1}, checks.STATE_WARNING),
         ({"warnings": (1, 1), "seen": 2}, checks.STATE_OK),
         ({"qvel": (250.0, 0, 0, 0, 0, 0), "z": -1.0, "warnings": (3, 0)}, checks.STATE_BAD_MOTION),  # the order
@@ -73,6 +93,16 @@ def _status(qvel=(0.0,) * 6, z=1.0, load_z=math.nan, floor=0.0, warnings=(0, 0),
 )
 def test_state_status(kwargs, status):
     assert _status(**kwargs) == status
+
+
+@pytest.mark.parametrize("at", range(6))
+def test_every_velocity_component_is_checked(at):
+    """Each component alone at its limit (200 m/s for v, 500 rad/s for Ω) fails; just below, passes."""
+    limit = 200.0 if at < 3 else 500.0
+    for value, status in ((limit, checks.STATE_BAD_MOTION), (0.999 * limit, checks.STATE_OK)):
+        qvel = np.zeros(6)
+        qvel[at] = value
+        assert _status(qvel=qvel) == status
 
 
 @pytest.mark.parametrize(
