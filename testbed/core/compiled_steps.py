@@ -9,17 +9,20 @@ and the plant's step. A plant offers its part by a ``compiled_steps()`` method r
 Python loop, which is always correct. Nothing here is required by the protocols of
 :mod:`testbed.core.protocols`.
 
-A compiled tick is a numba-compilable function (it is compiled for this signature; interpreted
-where numba is off)::
+A compiled tick is a numba-compiled function (``numba.njit``: the segment takes its address and
+compiles it for this signature; where numba does not compile, no segment is built)::
 
     fn(tick: int, t: float, measurement: float64 (n,), command: float64 (4,), row: float64 (row_size,),
        workspace: float64 (w,), parameters: uint8 (p,)) -> TICK_HELD | TICK_NEW | TICK_EXIT
 
 ``tick`` is the controller call's index since reset, ``measurement`` the latest filtered
 measurement with the channels stacked in the suite's order, ``workspace`` and ``parameters`` the
-controller's own arrays. TICK_NEW writes a new command and its row (what ``finish`` turns into
-the call's ``Command.info``); TICK_HELD keeps the command; TICK_EXIT hands this call to the
-controller's Python ``compute`` and must leave the controller's state as it found it.
+controller's own arrays; ``compiled_tick(channels)`` is given where each channel lies in that
+vector (name -> slice). TICK_NEW writes a new command and its row (what ``finish`` turns into the
+call's ``Command.info``); TICK_HELD keeps the command; TICK_EXIT hands this call to the
+controller's Python ``compute`` and must leave the controller's state as it found it. Either loop
+may run any call, so the tick and ``compute`` must give the same commands (tests/test_segment.py
+flies a controller of its own both ways).
 """
 
 from __future__ import annotations
