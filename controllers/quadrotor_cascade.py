@@ -20,7 +20,6 @@ controllers get exactly the same sensors, filters, NMPC and allocation.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from collections.abc import Mapping
@@ -45,16 +44,25 @@ from testbed.core.quadrotor_params import QuadrotorParams
 log = logging.getLogger(__name__)
 
 
-# what an INDI sample reports (Command.info) from the tick's outputs (native.Y): one spec for the
-# info dicts of the Python calls and the info columns of the compiled segment's rows
-_SAMPLE_INFO = (
-    ("thrust_cmd", "thrust"),
-    ("thrust_nmpc", "thrust_nmpc"),
-    ("force_ext", "force_ext"),
-    ("torque_ext", "torque_ext"),
-    ("alloc_saturated", "saturated"),
+# what an INDI sample reports (Command.info) and where it sits in the tick's outputs (native.Y): one
+# spec for the info dicts of the Python calls and the info columns of the compiled segment's rows
+_SAMPLE_INFO = tuple(
+    (name, native.Y[out])
+    for name, out in (
+        ("thrust_cmd", "thrust"),
+        ("thrust_nmpc", "thrust_nmpc"),
+        ("force_ext", "force_ext"),
+        ("torque_ext", "torque_ext"),
+        ("alloc_saturated", "saturated"),
+    )
 )
 _SETS_INFO = ("rate_bound_min", "rate_floor_hit", "u_hi_tightened")  # the tightened sets' report
+
+
+def _info_of(spec, row: np.ndarray, values: list) -> dict:
+    """The info dict of the keys ``spec`` ((name, where) pairs) from an outputs row and its values
+    as floats: scalars as floats, vectors as copies."""
+    return {name: values[where] if type(where) is int else row[where].copy() for name, where in spec}
 
 
 class NMPCController:
@@ -235,10 +243,9 @@ class _IndiCascade:
     ) -> dict:
         """The info of an INDI sample from the tick's outputs ``y`` (``v``: the same as floats), its
         residues and saturation flag."""
-        Y = native.Y
-        info = {name: v[Y[out]] if type(Y[out]) is int else y[Y[out]].copy() for name, out in _SAMPLE_INFO}
+        info = _info_of(_SAMPLE_INFO, y, v)
         info["torque_ext"], info["alloc_saturated"] = torque_ext, saturated
-        triggered = bool(v[Y["triggered"]]) if self._tilt_prioritised else None
+        triggered = bool(v[native.Y["triggered"]]) if self._tilt_prioritised else None
         info.update(self._residue_info(t, tau_res, u_res, triggered))
         return info
 
@@ -249,14 +256,9 @@ class _IndiCascade:
 
     def _row_info(self, row: np.ndarray) -> dict:
         """The info of one row of the compiled segment (laws.ROW_SIZE,), from :attr:`_info_spec`."""
-        v = row.tolist()
-        return {name: v[where] if type(where) is int else row[where].copy() for name, where in self._info_spec}
+        return _info_of(self._info_spec, row, row.tolist())
 
-    @functools.cached_property
-    def _info_spec(self) -> tuple[tuple[str, int | slice], ...]:
-        """Where each info key of an exact-path sample sits in a segment row, in the info's order."""
-        Y = native.Y
-        return tuple((name, Y[out]) for name, out in _SAMPLE_INFO)
+    _info_spec = _SAMPLE_INFO  # where each info key of an exact-path sample sits in a segment row, in order
 
     def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
         """The residues of the compiled segment's samples at ``times`` [s], rows (k, laws.ROW_SIZE)."""
@@ -374,17 +376,14 @@ class TightlyCoupledController(_IndiCascade):
         u_res = input_residue(thrusts_cmd=alloc.thrusts, thrusts_nmpc=setpoint.thrusts)
         return self._residue_info(t, tau_res, u_res, None if cmd.tilt is None else cmd.tilt.triggered)
 
-    @functools.cached_property
-    def _info_spec(self) -> tuple[tuple[str, int | slice], ...]:
-        """The sample's keys, then :meth:`_residue_info`'s: the residues, the sets' report, the trigger."""
-        sets = tuple((name, laws.ROW_SETS + i) for i, name in enumerate(_SETS_INFO))
-        return (
-            *super()._info_spec,
-            ("tau_res", laws.Y_TAU_RES),
-            ("u_res", laws.Y_U_RES),
-            *sets,
-            ("tilt_triggered", laws.Y_TRIGGERED),
-        )
+    # the sample's keys, then :meth:`_residue_info`'s: the residues, the sets' report, the trigger
+    _info_spec = (
+        *_SAMPLE_INFO,
+        ("tau_res", laws.Y_TAU_RES),
+        ("u_res", laws.Y_U_RES),
+        *((name, laws.ROW_SETS + i) for i, name in enumerate(_SETS_INFO)),
+        ("tilt_triggered", laws.Y_TRIGGERED),
+    )
 
     def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
         update = self.tightener.update

@@ -301,6 +301,7 @@ def simulate(
                 if on_step is not None:
                     on_step(t)
                 if k == n_steps:
+                    _advance(bar, k)
                     break
                 if stage <= STAGE_STEP:
                     try:
@@ -310,8 +311,7 @@ def simulate(
                         break
                 else:  # the segment stepped: the plant's own check of the state it reached
                     segment.check_plant()
-                if bar is not None and k % 500 == 0:
-                    bar.update(min(500, n_steps - bar.n))
+                _advance(bar, k)
                 k += 1
                 stage = STAGE_SENSE
         except SimulationEnded as end:  # keep the offending state: it shows what went wrong
@@ -375,9 +375,14 @@ def _run_segment(segment, k, n_steps, measurement, command, logs, bar, *, resume
     """:meth:`Segment.run` from step ``k`` -> (the step it stopped at, the stage there, the latest
     measurement, the command held, the number of logged samples); the progress bar moved on."""
     k_end, stage, measurement, command = segment.run(k, n_steps, measurement, command, logs, resume=resume)
-    if bar is not None and k_end // 500 > k // 500:
-        bar.update(min(500 * (k_end // 500 - k // 500), n_steps - bar.n))
+    _advance(bar, k_end)
     return k_end, stage, measurement, command, k_end + 1 if stage >= STAGE_CHECK else k_end
+
+
+def _advance(bar, k: int) -> None:
+    """The progress bar at step ``k``, moved in strides of 500 steps and to its end (None: no bar)."""
+    if bar is not None and (k - bar.n >= 500 or k >= bar.total):
+        bar.update(k - bar.n)
 
 
 def _segment(plant, sensors, controller, n_steps, ctrl_steps, check_steps, limit, checked, on_step):
@@ -409,8 +414,10 @@ def _measurement_columns(rows: list) -> dict[str, np.ndarray]:
         if run:
             pieces.append(_reading_columns(run))
             run = []
-        for name, sl in row.slices.items():  # a block: its channels, columns of its rows
-            pieces.append({f"meas_{name}": row.raw[:, sl], f"filt_{name}": row.filtered[:, sl]})
+        block = {}  # a block: its channels, columns of its rows
+        for name, sl in row.slices.items():
+            block[f"meas_{name}"], block[f"filt_{name}"] = row.raw[:, sl], row.filtered[:, sl]
+        pieces.append(block)
     if run:
         pieces.append(_reading_columns(run))
     keys = dict.fromkeys(key for piece in pieces for key in piece)

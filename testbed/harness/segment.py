@@ -124,9 +124,8 @@ class Segment:
         )  # [the tick's C and numba addresses, mj_step, mj_forward, the filter's step (0: none)]
         self._plant, self._tick = plant, tick
         self._slices = dict(suite._slices)
-        self._names = tuple(self._slices)
-        self._slice_list = list(self._slices.values())
-        reads = [plant.reading_gather[name] for name in self._names]
+        self._suite = suite
+        reads = [plant.reading_gather[name] for name in self._slices]
         self._read = (np.concatenate([s for s, _ in reads]), np.concatenate([i for _, i in reads]))
         self._bias = np.ascontiguousarray(suite._bias, dtype=float)
         self._dt = suite.physics_dt
@@ -161,7 +160,6 @@ class Segment:
         self._block_start = 0
         self._measurement: Measurement | None = None  # the last one a segment made
         self._info_source = self._info_columns  # (one bound method: the log checks it is one source)
-        self.steps = 0  # physics steps run compiled
 
     @classmethod
     def build(
@@ -223,7 +221,6 @@ class Segment:
         )  # fmt: skip
         k_end, stage, m1, c1, n1, leading = out.tolist()
         self._counts = (m1, c1, n1)
-        self.steps += k_end - k
         if m1 > m0:
             meas_time.extend(self._measured_at[m0:m1].tolist())
             if meas_rows and meas_rows[-1] is self._block:  # no Python measurement since: one block goes on
@@ -254,13 +251,8 @@ class Segment:
         return self._tick.info_columns(self._rows[rows])
 
     def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:
-        """The Measurement the controller's Python call gets: the channels as views of the rows."""
-        names, slices = self._names, self._slice_list
-        raw_channels = dict(zip(names, map(raw.__getitem__, slices)))
-        filtered_channels = (
-            raw_channels if self._filter is None else dict(zip(names, map(filtered.__getitem__, slices)))
-        )
-        self._measurement = Measurement(time=t, raw=raw_channels, filtered=filtered_channels)
+        """The Measurement the controller's Python call gets: the suite's, the channels as views of the rows."""
+        self._measurement = self._suite._stacked_measurement(t, raw, None if self._filter is None else filtered)
         return self._measurement
 
     def check_plant(self) -> None:

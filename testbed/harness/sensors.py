@@ -209,14 +209,18 @@ class SensorSuite:
         for sl, ch in self._noisy:
             stacked[sl] += self._rng.normal(0.0, 1.0, ch.spec.dim) * ch.noise_std
         stacked += self._bias
+        filtered = None if self._filter is None else self._filter(stacked)
+        return self._stacked_measurement(step * self.physics_dt, stacked, filtered)
+
+    def _stacked_measurement(self, time: float, raw: np.ndarray, filtered: np.ndarray | None) -> Measurement:
+        """The Measurement at ``time`` [s] of the stacked raw and filtered readings (n,) (filtered
+        None: no filter, the raw ones): each channel a view of them. Also what the loop's compiled
+        segment hands the controller's Python call."""
         names, slices = self._names, self._slice_list
-        raw = dict(zip(names, map(stacked.__getitem__, slices)))
-        if self._filter is None:
-            return Measurement(time=step * self.physics_dt, raw=raw, filtered=raw)
-        filtered = self._filter(stacked)
-        return Measurement(
-            time=step * self.physics_dt, raw=raw, filtered=dict(zip(names, map(filtered.__getitem__, slices)))
-        )
+        raw_channels = dict(zip(names, map(raw.__getitem__, slices)))
+        if filtered is None:
+            return Measurement(time=time, raw=raw_channels, filtered=raw_channels)
+        return Measurement(time=time, raw=raw_channels, filtered=dict(zip(names, map(filtered.__getitem__, slices))))
 
     def measure(self, step: int) -> Measurement:
         """The measurement at physics step ``step`` (raw: sample-and-hold; filtered)."""

@@ -383,21 +383,21 @@ class MujocoQuadrotor:
         if self.config.slung_load:
             return None
         d = self.data
-        rotor = (FROM_QVEL, [6, 7, 8, 9]) if self.config.rotor_bodies else (FROM_ACT, [0, 1, 2, 3])
-        state = [
-            (FROM_QPOS, [0, 1, 2]),
-            (FROM_QVEL, [0, 1, 2]),
-            (FROM_QPOS, [3, 4, 5, 6]),
-            (FROM_QVEL, [3, 4, 5]),
-            rotor,
-        ]
-        readings = {name: (FROM_SENSORDATA, list(range(sl.start, sl.stop))) for name, sl in self._sensor.items()}
-        readings["rotor_speed"] = rotor
+        sources = ((FROM_QPOS, d.qpos), (FROM_QVEL, d.qvel), (FROM_ACT, d.act), (FROM_SENSORDATA, d.sensordata))
 
-        def gather(parts):
-            source = np.concatenate([np.full(len(index), src, dtype=np.int64) for src, index in parts])
-            return source, np.concatenate([np.asarray(index, dtype=np.int64) for _, index in parts])
+        def gather(views):
+            """(source, index) of every entry of the MjData views ``views``, in order: where the
+            state's and the readings' views (taken once, above) lie in MjData."""
+            source, index = [], []
+            for view in views:
+                src, base = next((src, a) for src, a in sources if a.size and np.shares_memory(view, a))
+                start = (view.ctypes.data - base.ctypes.data) // base.itemsize
+                source += [src] * view.size
+                index += range(start, start + view.size)
+            return np.array(source, dtype=np.int64), np.array(index, dtype=np.int64)
 
+        readings = {name: gather([self._sensordata[sl]]) for name, sl in self._sensor.items()}
+        readings["rotor_speed"] = gather([self._rotor_view])
         floor = math.nan if self._floor is None else self._floor
         return CompiledPlantSteps(
             model_address=self.model._address,
@@ -408,8 +408,8 @@ class MujocoQuadrotor:
             sensordata=d.sensordata,
             ctrl=self._ctrl,
             warnings=self._warning_count,
-            state_gather=gather(state),
-            reading_gather={name: gather([part]) for name, part in readings.items()},
+            state_gather=gather(self._state_parts),
+            reading_gather=readings,
             limits=np.array(
                 [MAX_SPEED, MAX_BODY_RATE, floor, self.params.rotor_speed_min, self.params.rotor_speed_max]
             ),
