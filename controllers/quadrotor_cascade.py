@@ -102,6 +102,7 @@ class _IndiCascade:
         base_us = math.gcd(nmpc_us, indi_us)
         self.period = base_us * 1e-6
         self._nmpc_every, self._indi_every = nmpc_us // base_us, indi_us // base_us
+        laws.calls_due(0, self._nmpc_every, self._indi_every)  # compiled (or loaded) now, not in the first call
         self.nmpc = NmpcStage(params, config)
         self.inner = inner
         self.allocator = RotorAllocator(params, config.allocation)
@@ -143,10 +144,11 @@ class _IndiCascade:
         info: dict = {}
         tick = self._tick
         self._tick += 1
-        if tick % self._nmpc_every == 0:
+        nmpc_due, indi_due = laws.calls_due(tick, self._nmpc_every, self._indi_every)
+        if nmpc_due:
             sol = self.nmpc.solve(t, self.nmpc.state(measurement), reference, **self._nmpc_bounds())
             info.update(self.nmpc.info(sol))
-        if tick % self._indi_every and self._command is not None:
+        if not indi_due and self._command is not None:
             if info:  # an NMPC solve between INDI samples: report it, keep the held command
                 self._command = Command(self._command.values, info)
             return self._command

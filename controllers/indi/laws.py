@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from testbed.core.compiled_steps import TICK_EXIT, TICK_HELD, TICK_NEW
 from testbed.core.jit import compile_module
 from testbed.core.quadrotor_params import GRAVITY
 
@@ -595,16 +596,12 @@ W_Y = W_X + X_SIZE
 W_SIZE = W_Y + Y_SIZE
 ROW_SETS = Y_SIZE
 ROW_SIZE = Y_SIZE + 3
-CALL_NMPC, CALL_HELD, CALL_INDI = 0, 1, 2  # what a cascade call does (call_role)
-SEGMENT_HELD, SEGMENT_NEW, SEGMENT_EXIT = 0, 1, 2  # = testbed.core.compiled_steps.TICK_*
 
 
-def call_role(tick, nmpc_every, indi_every) -> int:
-    """What the cascade's call number ``tick`` does: CALL_NMPC (a solve, then the INDI sample where
-    one is due), CALL_HELD (the command kept) or CALL_INDI (an INDI sample on the current plan)."""
-    if tick % nmpc_every == 0:
-        return CALL_NMPC
-    return CALL_HELD if tick % indi_every else CALL_INDI
+def calls_due(tick, nmpc_every, indi_every):
+    """What the cascade's call number ``tick`` runs, its one schedule: (an NMPC solve is due, an INDI
+    sample is due), every ``nmpc_every`` and ``indi_every`` calls."""
+    return tick % nmpc_every == 0, tick % indi_every == 0
 
 
 def plan_fraction(t, t_solved, stage_dt) -> float:
@@ -615,16 +612,16 @@ def plan_fraction(t, t_solved, stage_dt) -> float:
 
 def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
     """The cascade's call ``tick`` at ``t`` [s] on the filtered measurement (n,) (channels stacked),
-    for the compiled segment: SEGMENT_HELD, or SEGMENT_NEW with the rotor command ω_c (4,) in
-    ``command`` and the tick's outputs Y and the sets' report in ``row`` (ROW_SIZE,) (an INDI
-    sample on its exact path,
-    :func:`indi_sample`), or SEGMENT_EXIT (an NMPC solve, the saturated path, an invalid input:
-    the Python call does it, with S as it was). ``B``: the parameter record's bytes."""
-    role = call_role(tick, int(W[W_NMPC_EVERY]), int(W[W_INDI_EVERY]))
-    if role == CALL_NMPC:
-        return SEGMENT_EXIT
-    if role == CALL_HELD:
-        return SEGMENT_HELD
+    for the compiled segment (testbed/core/compiled_steps.py): TICK_HELD; TICK_NEW with the rotor
+    command ω_c (4,) in ``command`` and the tick's outputs Y and the sets' report in ``row``
+    (ROW_SIZE,) (an INDI sample on its exact path, :func:`indi_sample`); or TICK_EXIT (an NMPC
+    solve, the saturated path, an invalid input: the Python call does it, with S as it was).
+    ``B``: the parameter record's bytes."""
+    nmpc_due, indi_due = calls_due(tick, int(W[W_NMPC_EVERY]), int(W[W_INDI_EVERY]))
+    if nmpc_due:
+        return TICK_EXIT
+    if not indi_due:
+        return TICK_HELD
     P = B.view(PARAMETERS)
     S, X, Y = W[W_S:W_X], W[W_X:W_Y], W[W_Y:W_SIZE]
     a, g, r, q = int(W[W_CHANNELS]), int(W[W_CHANNELS + 1]), int(W[W_CHANNELS + 2]), int(W[W_CHANNELS + 3])
@@ -636,14 +633,14 @@ def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
     )  # fmt: skip
     if code != TICK_OK:
         S[:] = before
-        return SEGMENT_EXIT
+        return TICK_EXIT
     for i in range(4):
         command[i] = Y[Y_OMEGA + i]
     for i in range(Y_SIZE):
         row[i] = Y[i]
     for i in range(3):
         row[ROW_SETS + i] = W[W_SETS + i]
-    return SEGMENT_NEW
+    return TICK_NEW
 
 
 # numba compiles every function above in place (lazily, at its first call): the names then hold
