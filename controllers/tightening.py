@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from testbed.core import TestbedError
+from testbed.core.lazy import LazyModule
 from testbed.core.quadrotor_params import QuadrotorParams
 
 logger = logging.getLogger(__name__)
@@ -48,14 +49,14 @@ def torque_residue(
     from controllers.indi.estimation import _vector
 
     torques = (_vector(torque_ext, 3), _vector(torque_alloc, 3), _vector(torque_nmpc, 3))
-    return float(_laws().torque_residue(_diagonal(inertia), *torques))
+    return float(_laws.torque_residue(_diagonal(inertia), *torques))
 
 
 def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float:
     """(42) ``||u_c(ω_c) - u_0||`` [N]; thrusts (4,) [N], ``u_c = c_t ω_c∘²``."""
     from controllers.indi.estimation import _vector
 
-    return float(_laws().input_residue(_vector(thrusts_cmd, 4), _vector(thrusts_nmpc, 4)))
+    return float(_laws.input_residue(_vector(thrusts_cmd, 4), _vector(thrusts_nmpc, 4)))
 
 
 _TIME_TOL = 1e-9  # s, per second of window: far below any sample period, far above float rounding
@@ -154,13 +155,9 @@ class InputBounds:
     floor_hit: bool
 
 
-@functools.cache
-def _laws():
-    """:mod:`controllers.indi.laws` (the residues and the rate bounds), imported at the first use:
-    the wing's controllers use this module's window and input bounds, not numba."""
-    from controllers.indi import laws
-
-    return laws
+# the residues' and the rate bounds' laws, imported at the first use: the wing's controllers use
+# this module's window and input bounds, not numba
+_laws = LazyModule("controllers.indi.laws")
 
 
 @functools.lru_cache(maxsize=16)
@@ -177,7 +174,7 @@ def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
     """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
     if not (math.isfinite(residue_sup) and residue_sup >= 0):
         raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
-    bound, radius, floor_hit = _laws().tightened_rate_bounds(
+    bound, radius, floor_hit = _laws.tightened_rate_bounds(
         residue_sup, config.lipschitz, _growth(config), config.rate_max, config.rate_floor_value
     )
     return RateBounds(bound=bound, radius=radius, floor_hit=floor_hit)

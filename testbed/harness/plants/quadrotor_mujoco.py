@@ -34,6 +34,7 @@ import numpy as np
 
 from testbed.core import Command, ExitStatus, SimulationEnded, TestbedError
 from testbed.core.compiled_steps import FROM_ACT, FROM_QPOS, FROM_QVEL, FROM_SENSORDATA, CompiledPlantSteps
+from testbed.core.lazy import LazyModule
 from testbed.core.quadrotor_model import HOVER_POSITION, hover_state, spring_damper_tension
 from testbed.core.quadrotor_params import QuadrotorParams
 from testbed.core.rotor_aero import rotor_aero_wrench, stacked
@@ -45,18 +46,9 @@ from testbed.harness.plants.quadrotor_mjcf import QuadrotorModelConfig, build_mo
 log = logging.getLogger(__name__)
 
 
-class _Checks:
-    """:mod:`quadrotor_checks`, imported at the first step check: it loads numba, which a process
-    that only names this module (the wing's) must not pay for."""
-
-    def __getattr__(self, name: str):
-        from testbed.harness.plants import quadrotor_checks
-
-        globals()["checks"] = quadrotor_checks
-        return getattr(quadrotor_checks, name)
-
-
-checks = _Checks()
+# the step checks, imported at the first check: they load numba, which a process that only names
+# this module (the wing's) must not pay for
+checks = LazyModule("testbed.harness.plants.quadrotor_checks")
 
 MAX_SPEED = 200.0  # m/s: beyond this the run is declared diverged
 MAX_BODY_RATE = 500.0  # rad/s

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from testbed.core import ReferencePoint, TestbedError
+from testbed.core.lazy import LazyModule
 from testbed.core.quadrotor_params import QuadrotorParams
 from testbed.harness.references.flatness import FlatState, flat_to_state
 
@@ -53,18 +54,9 @@ _VECTOR_FIELDS = {
 _SCALAR_FIELDS = ("yaw", "yaw_rate", "yaw_acc")
 
 
-_INTERPOLATION = None
-
-
-def _law():
-    """:mod:`testbed.harness.references.interpolation`, imported at the first interpolation: its
-    compilation imports numba, which a process that only names scenarios (the wing's) never needs."""
-    global _INTERPOLATION
-    if _INTERPOLATION is None:
-        from testbed.harness.references import interpolation
-
-        _INTERPOLATION = interpolation
-    return _INTERPOLATION
+# imported at the first interpolation: its compilation imports numba, which a process that only
+# names scenarios (the wing's) never needs
+_interpolation = LazyModule("testbed.harness.references.interpolation")
 
 
 class InfeasibleReferenceError(TestbedError):
@@ -217,16 +209,16 @@ class Reference:
             raise TestbedError(f"Reference {self.name!r}: times must be 1-D (M,), got shape {times.shape}")
         if not np.isfinite(times).all():
             raise TestbedError(f"Reference {self.name!r}: times must be finite, got {times[~np.isfinite(times)][:3]}")
-        return _law().grid_weights(times, self._t_first, self._spacing, self.t.size)
+        return _interpolation.grid_weights(times, self._t_first, self._spacing, self.t.size)
 
     def _interp(self, arr: np.ndarray, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
         if arr.ndim == 1:
-            return _law().interpolate_rows(arr.reshape(-1, 1), i0, f)[:, 0]
-        return _law().interpolate_rows(arr, i0, f)
+            return _interpolation.interpolate_rows(arr.reshape(-1, 1), i0, f)[:, 0]
+        return _interpolation.interpolate_rows(arr, i0, f)
 
     def _quat(self, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
         q = self._interp(self.quaternion, i0, f)
-        _law().normalise_rows(q, 0, 4)
+        _interpolation.normalise_rows(q, 0, 4)
         return q
 
     # --- queries ----------------------------------------------------------------------------
@@ -274,7 +266,7 @@ class Reference:
             raise TestbedError(f"Reference.horizon needs n >= 1 and a finite dt > 0, got n={n}, dt={dt}")
         if not math.isfinite(t0):
             raise TestbedError(f"Reference.horizon needs a finite start time t0 [s], got {t0}")
-        return _law().horizon(self._horizon_block, self._t_first, self._spacing, float(t0), float(dt), int(n))
+        return _interpolation.horizon(self._horizon_block, self._t_first, self._spacing, float(t0), float(dt), int(n))
 
 
 # --- feasibility ------------------------------------------------------------------------------
