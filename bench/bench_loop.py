@@ -168,6 +168,17 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
             law = getattr(mod, name, None)
             if hasattr(law, "py_func") and hasattr(law, "overloads"):
                 setattr(mod, name, wrap(law, f"numba {module.rsplit('.', 1)[-1]}.{name}"))
+        # laws read through a testbed.core.lazy.LazyModule (absent in older trees): it keeps each
+        # attribute it has read on itself, so its kept dispatchers are wrapped there
+        for mod in list(sys.modules.values()):
+            if not getattr(mod, "__name__", "").startswith(("testbed", "controllers")):
+                continue
+            for lazy in list(vars(mod).values()):
+                if type(lazy).__name__ != "LazyModule":
+                    continue
+                for name, law in list(vars(lazy).items()):
+                    if hasattr(law, "py_func") and hasattr(law, "overloads"):
+                        setattr(lazy, name, wrap(law, f"numba {lazy._name.rsplit('.', 1)[-1]}.{name}"))
 
     def simulate_timed(plant, sensors, ctrl, *args, **kwargs):
         if timed:
