@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 
+from controllers.nmpc.problem import NU, NX
 from controllers.quadrotor_cascade import TightlyCoupledController
 from testbed.app.controller_registry import make_controller
 from testbed.harness.plants.wing_plant_base import INITIAL_STATE
@@ -48,8 +49,8 @@ def _window_sup(times, values, t_solve):
     return float(values[inside].max())
 
 
-def _record_solves(controller, solver):
-    """Wrap the controller's NMPC so every solve records (time, bounds handed to _solve)."""
+def _record_solve_args(solver):
+    """Wrap the wing NMPC so every solve records the arguments handed to its _solve."""
     calls = []
     inner = solver._solve
 
@@ -58,6 +59,25 @@ def _record_solves(controller, solver):
         return inner(*args)
 
     solver._solve = _solve
+    return calls
+
+
+def _record_qp_bounds(solver):
+    """Wrap the quadrotor NMPC so every solve records the bounds its QP was given: (u_lo, u_hi)
+    (N, 4) [N] and the rate bound (N,) [rad/s], read from the QP's own parameters."""
+    calls = []
+    inner = solver._iterate
+
+    def _iterate():
+        if solver._ocp is not None:  # HPIPM's OCP interface: each stage's row [x_ref, u_ref, u_lo, u_hi, rate]
+            p = solver._ocp.p
+            calls.append((p[:, NX + NU : NX + 2 * NU].copy(), p[:, NX + 2 * NU : NX + 3 * NU].copy(), p[:, -1].copy()))
+        else:  # casadi's conic layer
+            calls.append((solver._ulo_in.reshape(-1, NU).copy(), solver._uhi_in.reshape(-1, NU).copy(),
+                          solver._rate_in.copy()))  # fmt: skip
+        return inner()
+
+    solver._iterate = _iterate
     return calls
 
 
@@ -82,11 +102,11 @@ def quad_runs():
         return stage_solve(t, *args, **kw)
 
     on.nmpc.solve = solve
-    calls = _record_solves(on, on.nmpc.solver)
+    calls = _record_qp_bounds(on.nmpc.solver)
     result_on = run_scenario(scenario, on)
     off = make_controller("tightly-coupled", scenario)
     off._nmpc_bounds = lambda: {}  # tightening switched off: the nominal sets every solve
-    calls_off = _record_solves(off, off.nmpc.solver)
+    calls_off = _record_qp_bounds(off.nmpc.solver)
     result_off = run_scenario(scenario, off)
     return {
         "on": result_on,
@@ -109,7 +129,7 @@ def test_quadrotor_nmpc_solves_with_the_bounds_tightened_from_that_steps_residue
     k = np.arange(1, STAGES + 1)
     full_width = p.thrust_max - p.thrust_min
     tightened_rate = tightened_thrust = rate_floor = 0
-    for t, (_guess, _x0, _x_ref, _u_ref, u_lo, u_hi, rate) in zip(times, calls):
+    for t, (u_lo, u_hi, rate) in zip(times, calls):
         tau_sup = _window_sup(tau_t, tau, t)
         u_sup = _window_sup(u_t, u, t)
         raw = RATE_MAX - tau_sup / L * (np.exp(L * k * HORIZON / STAGES) - 1.0)  # (45), Ω_1..Ω_N
@@ -132,7 +152,7 @@ def test_switching_the_tightening_off_changes_the_flight(quad_runs):
     assert off.finished
     p = quad_runs["params"]
     # off: every solve got the nominal sets
-    for *_, u_lo, u_hi, rate in quad_runs["calls_off"]:
+    for u_lo, u_hi, rate in quad_runs["calls_off"]:
         assert np.all(rate == RATE_MAX) and np.all(u_hi == p.thrust_max) and np.all(u_lo == p.thrust_min)
     diff = np.abs(on.series["command"] - off.series["command"]).max()
     assert diff > 50.0, diff  # rad/s of rotor speed
@@ -148,7 +168,7 @@ def wing_run():
     # floor, so both the tightened and the floored branch of (46) are exercised
     scenario = get_scenario("wing_gust_27").with_(duration=1.0, start_state=_VB_START)
     ctrl = make_controller("wing-tightly-coupled", scenario)
-    calls = _record_solves(ctrl, ctrl.solver)
+    calls = _record_solve_args(ctrl.solver)
     result = run_scenario(scenario, ctrl)
     return result, calls, ctrl
 

@@ -109,7 +109,14 @@ class PlanShift:
         plan[self._quat[:, 0]] = 1.0
         self(plan, 0.5)
 
-    def _weights_of(self, stages: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def quaternions(self) -> np.ndarray:
+        """The plan's quaternion entries, (N + 1, 4) indices into w."""
+        return self._quat
+
+    def weights(self, stages: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(src0, g, src1, f) (nw,) each of a shift by ``stages``: entry i is
+        ``g_i w[src0_i] + f_i w[src1_i]``."""
         weights = self._weights.get(stages)
         if weights is None:
             pos = np.minimum(self._stage + stages, self._last)
@@ -123,7 +130,7 @@ class PlanShift:
         return weights
 
     def __call__(self, w: np.ndarray, stages: float = 1.0) -> np.ndarray:
-        src0, g, src1, f = self._weights_of(stages)
+        src0, g, src1, f = self.weights(stages)
         if stages == 1.0:  # the classic shift: a gather (its weights are 1 and 0), no renormalising
             return w[src0]
         return self._shifted(w, src0, g, src1, f, self._quat)  # the quaternions kept unit
@@ -169,10 +176,11 @@ class WarmStartSolver(ABC):  # noqa: B024 (abstract by intent: the subclasses de
     def _reset_solver(self) -> None:  # noqa: B027 (optional hook)
         """Drop solver-specific warm-start data (multipliers)."""
 
-    def _attempt(self, guess: np.ndarray, *args) -> tuple[np.ndarray, int, bool, str]:
-        """``self._solve(guess, *args)``; an exception is a failed solve (w = guess), never raised."""
+    def _attempt(self, guess: np.ndarray, *args, solve=None) -> tuple[np.ndarray, int, bool, str]:
+        """``self._solve(guess, *args)`` (``solve``: ``solve()`` instead, the problem of this guess
+        already written); an exception is a failed solve (w = guess), never raised."""
         try:
-            return self._solve(guess, *args)
+            return self._solve(guess, *args) if solve is None else solve()
         except Exception as err:  # noqa: BLE001 -- a solver failure must never raise
             return guess, 0, False, f"solver raised {err!r}"
 
@@ -242,6 +250,11 @@ class NMPCSolverBase(WarmStartSolver):
         w, iterations, ok, detail = self._attempt(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
         if not ok or not finite(w):
             return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start, detail or "non-finite solution")
+        return self._solution(w, iterations, detail, start)
+
+    def _solution(self, w: np.ndarray, iterations: int, detail: str, start: float) -> NMPCSolution:
+        """The solve that converged to w (nw,) in ``iterations``, started at ``start`` [s,
+        perf_counter]: w becomes the warm start."""
         self._w = w
         self._count_success()
         x_plan, u_plan, slack = self.layout.unpack(w)
@@ -361,9 +374,21 @@ class NMPCSolverBase(WarmStartSolver):
 
     def _checked_arrays(self, x0, x_ref, u_ref, rate_bound, u_bounds):
         """:meth:`_check` of the usual call in one compiled pass: float64 arrays of the expected
-        shapes (the rate bound (N,), each thrust bound (4,) or (N, 4)) that pass
+        shapes (:meth:`_usual_arrays`) that pass
         :func:`controllers.nmpc.input_checks.references_and_bounds_valid`; None for anything else
         (whose element checks then accept it or name what is wrong)."""
+        arrays = self._usual_arrays(x0, x_ref, u_ref, rate_bound, u_bounds)
+        if arrays is None:
+            return None
+        x0, x_ref, u_ref, rate, u_lo, u_hi = arrays
+        if not self._inputs_valid(x_ref, u_ref, rate, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU)):
+            return None
+        return arrays
+
+    def _usual_arrays(self, x0, x_ref, u_ref, rate_bound, u_bounds):
+        """(x0, x_ref, u_ref, rate, u_lo, u_hi) where the inputs are float64 arrays of the expected
+        shapes (the rate bound (N,), each thrust bound (4,) or (N, 4); None: the config's), else
+        None. Their values unchecked."""
         n = self.steps
         rate = self._rate if rate_bound is None else rate_bound
         if u_bounds is None:
@@ -378,8 +403,6 @@ class NMPCSolverBase(WarmStartSolver):
         if x0.shape != (NX,) or x_ref.shape != (n + 1, NX) or u_ref.shape != (n, NU) or rate.shape != (n,):
             return None
         if u_lo.shape not in ((NU,), (n, NU)) or u_hi.shape not in ((NU,), (n, NU)):
-            return None
-        if not self._inputs_valid(x_ref, u_ref, rate, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU)):
             return None
         return x0, x_ref, u_ref, rate, u_lo, u_hi
 

@@ -50,7 +50,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.nmpc import blasfeo, hpipm_ocp
-from controllers.nmpc.base import NMPCSolverBase, finite
+from controllers.nmpc.base import NMPCSolution, NMPCSolverBase, RetryStats, finite
 from controllers.nmpc.codegen import compiled
 from controllers.nmpc.hpipm_ocp import OcpQpUser
 from controllers.nmpc.problem import NG, NU, NX, RATE, NMPCConfig, rk4_step, state_error
@@ -334,6 +334,12 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
             h_nnz, a_nnz = h_sp.nnz(), a_sp.nnz()
         self._robust_available = hpipm
         self._resolvers: dict[str, tuple] = {}  # HPIPM mode -> bound step function, built on first use
+        if self._ocp is not None:  # the warm solves' problem in one compiled pass (rti_problem)
+            from controllers.nmpc import rti_problem  # here: the wing's solvers import this module, not numba
+
+            self._problem = rti_problem
+            self._prepared = rti_problem.prepared
+            self._guess = np.zeros(self.layout.nw)  # the warm start of the solve in progress
         logger.debug(
             "RTI NMPC: %d variables, %d constraints, QP %s (%s), H %s nnz, A %s nnz",
             self.layout.nw,
@@ -343,6 +349,41 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
             h_nnz,
             a_nnz,
         )
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        x_ref: np.ndarray,
+        u_ref: np.ndarray,
+        *,
+        rate_bound: np.ndarray | float | None = None,
+        u_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        elapsed: float | None = None,
+    ) -> NMPCSolution:
+        """:meth:`controllers.nmpc.base.NMPCSolverBase.solve`. On HPIPM's OCP interface, a warm
+        solve of float64 inputs of the usual shapes writes its problem in one compiled pass
+        (:func:`controllers.nmpc.rti_problem.prepared`: the same checks, warm start and stage
+        parameters, so the same bits); anything else (a cold start, other inputs, a bad value, a
+        state that is not finite) takes the general path, which names the fault or falls back."""
+        start = time.perf_counter()
+        ocp = self._ocp
+        arrays = None if ocp is None or self._w is None else self._usual_arrays(x0, x_ref, u_ref, rate_bound, u_bounds)
+        if arrays is not None:
+            x0, x_ref, u_ref, rate, u_lo, u_hi = arrays
+            stages = 1.0 if elapsed is None else float(elapsed) / self.config.dt
+            problem = self._problem
+            code = self._prepared(
+                x0, x_ref, u_ref, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU), rate,
+                problem.GUESS_GATHER if stages == 1.0 else problem.GUESS_SHIFT, self._w, *self._shift.weights(stages),
+                self._shift.quaternions, self._guess, ocp.w, ocp.x0, ocp.p, ocp.p_terminal,
+            )  # fmt: skip
+            if code == problem.PREPARED:
+                self._retries = RetryStats()
+                w, iterations, ok, detail = self._attempt(self._guess, solve=self._iterate)
+                if not ok:
+                    return self._fallback("solver_failure", self._guess.copy(), x0, u_lo, u_hi, start, detail)
+                return self._solution(w, iterations, detail, start)
+        return super().solve(x0, x_ref, u_ref, rate_bound=rate_bound, u_bounds=u_bounds, elapsed=elapsed)
 
     def _solve(
         self,
@@ -366,6 +407,10 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
             self._ocp.p_terminal[:] = x_ref[-1]
         else:
             self._fill_conic(x_ref, u_ref, u_lo, u_hi, rate)
+        return self._iterate()
+
+    def _iterate(self) -> tuple[np.ndarray, int, bool, str]:
+        """The SQP iterations (:func:`run_sqp`) on the problem written into the QP's arrays."""
         return run_sqp(
             self._eval,
             self._w_in,

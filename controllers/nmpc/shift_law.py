@@ -18,6 +18,12 @@ def shifted(w, src0, g, src1, f, quat):
     """``g_i w[src0_i] + f_i w[src1_i]`` for every entry i of the plan w (nw,), then each
     quaternion (the rows of the index array ``quat`` (N + 1, 4)) made unit: (nw,)."""
     out = np.empty(w.shape[0])
+    shift_into(out, w, src0, g, src1, f, quat)
+    return out
+
+
+def shift_into(out, w, src0, g, src1, f, quat):
+    """:func:`shifted` of w written into ``out`` (nw,), another array."""
     for i in range(w.shape[0]):
         out[i] = g[i] * w[src0[i]] + f[i] * w[src1[i]]
     for k in range(quat.shape[0]):
@@ -28,7 +34,13 @@ def shifted(w, src0, g, src1, f, quat):
         for j in range(quat.shape[1]):
             # numpy's 0 / 0 = NaN where numba would raise ZeroDivisionError: an all-zero quaternion is NaN
             out[quat[k, j]] = out[quat[k, j]] / norm if norm != 0.0 else math.nan
-    return out
+
+
+def gather_into(out, w, src):
+    """``w[src]`` (numpy's gather) written into ``out`` (nw,): the whole-stage shift, whose weights
+    are 1 and 0 (no renormalising: the quaternions are the plan's own)."""
+    for i in range(src.shape[0]):
+        out[i] = w[src[i]]
 
 
 # numba compiles the function above in place (lazily, at its first call); without it, it runs as written.
