@@ -262,8 +262,8 @@ class _IndiCascade:
 
     _info_spec = _SAMPLE_INFO  # where each info key of an exact-path sample sits in a segment row, in order
 
-    def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
-        """The residues of the compiled segment's samples at ``times`` [s], rows (k, laws.ROW_SIZE)."""
+    def _record_residues(self, times: np.ndarray, rows: np.ndarray) -> None:
+        """The residues of the compiled segment's samples at ``times`` (k,) [s], rows (k, laws.ROW_SIZE)."""
 
     # --- the compiled segment (testbed/core/compiled_steps.py) ------------------------------
     _SEGMENT_CHANNELS = ("accelerometer", "gyro", "rotor_speed", "attitude")  # the order of laws.W_CHANNELS
@@ -295,7 +295,7 @@ class _IndiCascade:
         self.nmpc.write_plan(self.native.workspace)
         return self._tick
 
-    def _segment_finish(self, calls: int, times: list[float], rows: np.ndarray) -> tuple[Command, None]:
+    def _segment_finish(self, calls: int, times: np.ndarray, rows: np.ndarray) -> tuple[Command, None]:
         """The segment's calls into the Python objects: the call count, the residues' record and the
         command held; -> (that command, None: the log takes the rows' :meth:`_info_columns`)."""
         self._tick += calls
@@ -387,10 +387,8 @@ class TightlyCoupledController(_IndiCascade):
         ("tilt_triggered", laws.Y_TRIGGERED),
     )
 
-    def _record_residues(self, times: list[float], rows: np.ndarray) -> None:
-        update = self.tightener.update
-        for t, tau, u in zip(times, rows[:, laws.Y_TAU_RES].tolist(), rows[:, laws.Y_U_RES].tolist()):
-            update(t=t, torque_residue=tau, input_residue=u)
+    def _record_residues(self, times: np.ndarray, rows: np.ndarray) -> None:
+        self.tightener.update_many(times, rows[:, laws.Y_TAU_RES], rows[:, laws.Y_U_RES])
 
     def _residue_info(self, t: float, tau_res: float, u_res: float, triggered: bool | None) -> dict:
         """Record the residues (41)-(42) of the sample at t; -> their info and the current sets'."""

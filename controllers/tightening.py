@@ -27,7 +27,6 @@ import functools
 import itertools
 import logging
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,44 +60,110 @@ def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float
 
 _TIME_TOL = 1e-9  # s, per second of window: far below any sample period, far above float rounding
 
+# why window_push() refused a sample (ends[2])
+NOT_FINITE, TIME_BACK, FULL = 1, 2, 3
+
+
+def window_push(ring, ends, last, times, values, window) -> int:
+    """The samples ``values`` (k,) at ``times`` (k,) [s], in turn, into a sliding window's monotonic
+    deque, held in the ring buffer ``ring`` (2, capacity) (row 0 the times, row 1 the values,
+    decreasing from the front), ``ends`` [front, size, why] (int) and ``last`` [the latest time]
+    (1,). Samples with time in ``(t - window, t]`` are kept, t the latest: the front is their
+    maximum. -> the number pushed: k, or the index of the first refused, why in ``ends[2]``:
+    NOT_FINITE or TIME_BACK (t before the latest time; nothing changed by it), FULL (no room for
+    it: push it again into a larger ring)."""
+    capacity = ring.shape[1]
+    front, size = ends[0], ends[1]
+    for i in range(times.shape[0]):
+        t, value = times[i], values[i]
+        if not (math.isfinite(t) and math.isfinite(value)):
+            ends[0], ends[1], ends[2] = front, size, NOT_FINITE
+            return i
+        if t < last[0]:
+            ends[0], ends[1], ends[2] = front, size, TIME_BACK
+            return i
+        last[0] = t
+        while size > 0 and ring[1, (front + size - 1) % capacity] <= value:
+            size -= 1
+        if size == capacity:
+            ends[0], ends[1], ends[2] = front, size, FULL
+            return i
+        back = (front + size) % capacity
+        ring[0, back], ring[1, back] = t, value
+        size += 1
+        # the open end t - window, with room for the rounding of sample times on a grid: at 100 Hz
+        # a 0.03 s window holds 3 samples, not 3 or 4 depending on how t - 0.03 rounds
+        edge = t - window + _TIME_TOL * max(1.0, window)
+        while size > 0 and ring[0, front] <= edge:
+            front = (front + 1) % capacity
+            size -= 1
+    ends[0], ends[1] = front, size
+    return times.shape[0]
+
 
 class SlidingWindowMax:
     """Supremum of the samples with time in ``(t - window, t]``, t the latest sample time.
 
-    Monotonic deque: each sample enters and leaves once. Empty window -> 0.
+    A monotonic deque (each sample enters and leaves once: O(1) amortised) in a ring buffer, by
+    :func:`window_push`: ``compiled`` runs it compiled (numba: the quadrotor's tightener), else
+    interpreted (the wing's controllers, which never import numba). Empty window -> 0.
     """
 
-    def __init__(self, *, window: float) -> None:
+    def __init__(self, *, window: float, compiled: bool = False) -> None:
         if not window > 0:
             raise TestbedError(f"SlidingWindowMax needs window > 0 s, got {window!r}")
         self.window = float(window)
-        self._queue: deque[tuple[float, float]] = deque()  # (time, value), values decreasing
-        self._last_time = -np.inf
+        if compiled:
+            from testbed.core.jit import compiled_function
+
+            self._push = compiled_function(window_push)
+        else:
+            self._push = window_push
+        self._ring = np.zeros((2, 8))
+        self._ends = np.zeros(3, dtype=np.int64)
+        self._last = np.full(1, -np.inf)
+        self._one = np.zeros((2, 1))  # [t], [value] of a single push
+        if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample
+            self.push_many(self._one[0], self._one[1])
+            self.reset()
 
     def reset(self) -> None:
-        self._queue.clear()
-        self._last_time = -np.inf
+        self._ends[:] = 0
+        self._last[0] = -np.inf
 
     def push(self, t: float, value: float) -> float:
         """Add the sample ``value`` at time ``t`` [s] (non-decreasing) and return the max."""
-        if not (math.isfinite(t) and math.isfinite(value)):  # math: ~20x cheaper on a float than numpy
-            raise TestbedError(f"SlidingWindowMax got a non-finite sample (t={t}, value={value})")
-        if t < self._last_time:
-            raise TestbedError(f"SlidingWindowMax: time went back from {self._last_time} to {t} s")
-        self._last_time = t
-        while self._queue and self._queue[-1][1] <= value:
-            self._queue.pop()
-        self._queue.append((t, float(value)))
-        # the open end t - window, with room for the rounding of sample times on a grid: at 100 Hz
-        # a 0.03 s window holds 3 samples, not 3 or 4 depending on how t - 0.03 rounds
-        edge = t - self.window + _TIME_TOL * max(1.0, self.window)
-        while self._queue[0][0] <= edge:
-            self._queue.popleft()
-        return self._queue[0][1]
+        one = self._one
+        one[0, 0], one[1, 0] = t, value
+        self.push_many(one[0], one[1])
+        return self.value
+
+    def push_many(self, times: np.ndarray, values: np.ndarray) -> None:
+        """:meth:`push` of each sample in turn: times (k,) [s] and values (k,), float64 arrays."""
+        done, n = 0, times.shape[0]
+        while True:
+            done += self._push(self._ring, self._ends, self._last, times[done:], values[done:], self.window)
+            if done == n:
+                return
+            why = self._ends[2]
+            if why == NOT_FINITE:
+                raise TestbedError(f"SlidingWindowMax got a non-finite sample (t={times[done]}, value={values[done]})")
+            if why == TIME_BACK:
+                raise TestbedError(f"SlidingWindowMax: time went back from {self._last[0]} to {times[done]} s")
+            self._grow()  # FULL: that sample again, into the larger ring
+
+    def _grow(self) -> None:
+        """The ring twice as large, the deque laid out from its start."""
+        front, size = int(self._ends[0]), int(self._ends[1])
+        capacity = self._ring.shape[1]
+        ring = np.zeros((2, 2 * capacity))
+        ring[:, :size] = self._ring[:, (front + np.arange(size)) % capacity]
+        self._ring, self._ends[0] = ring, 0
 
     @property
     def value(self) -> float:
-        return self._queue[0][1] if self._queue else 0.0
+        front, size, _ = self._ends.tolist()
+        return self._ring[1, front].item() if size else 0.0
 
 
 # --------------------------------------------------------------------------- tightened sets
@@ -208,8 +273,8 @@ class ConstraintTightener:
     def __init__(self, params: QuadrotorParams, config: TighteningConfig = TighteningConfig()) -> None:
         self.params = params
         self.config = config
-        self._tau = SlidingWindowMax(window=config.window)
-        self._u = SlidingWindowMax(window=config.window)
+        self._tau = SlidingWindowMax(window=config.window, compiled=True)
+        self._u = SlidingWindowMax(window=config.window, compiled=True)
         rate_bounds(residue_sup=0.0, config=config)  # its law compiled (or loaded) now, not in the first solve
         self.reset()
 
@@ -225,6 +290,12 @@ class ConstraintTightener:
         """Record the residues (41) [rad/s²] and (42) [N] of the INDI step at time t [s]."""
         self._tau.push(t, torque_residue)
         self._u.push(t, input_residue)
+
+    def update_many(self, times: np.ndarray, torque_residues: np.ndarray, input_residues: np.ndarray) -> None:
+        """:meth:`update` of each sample in turn, in one compiled call a window: times (k,) [s], the
+        residues (41) (k,) [rad/s²] and (42) (k,) [N], float64 arrays."""
+        self._tau.push_many(times, torque_residues)
+        self._u.push_many(times, input_residues)
 
     def sets(self) -> TightenedSets:
         """Tightened sets from the current window suprema (call once per NMPC solve)."""

@@ -43,10 +43,13 @@ def test_residues_match_hand_computation():
 
 
 # --------------------------------------------------------------------------- sliding window
-def test_sliding_window_supremum_matches_brute_force():
+@pytest.mark.parametrize("compiled", [False, True], ids=["interpreted", "compiled"])
+def test_sliding_window_supremum_matches_brute_force(compiled):
+    """Against the maximum over the window's samples, on repeated times and gaps: the deque outgrows
+    its first ring of 8 (up to 16 samples in 0.03 s here), compiled (numba) or not."""
     rng = np.random.default_rng(0)
     window = 0.03
-    swm = SlidingWindowMax(window=window)
+    swm = SlidingWindowMax(window=window, compiled=compiled)
     times = np.cumsum(rng.choice([0.0, 0.002, 0.004, 0.011], size=400))  # repeats, gaps
     values = rng.exponential(1.0, size=400)
     for i, (t, v) in enumerate(zip(times, values)):
@@ -54,6 +57,31 @@ def test_sliding_window_supremum_matches_brute_force():
         in_window = t - times[: i + 1] < window - 1e-9  # (t - W, t], a sample on the open end out
         assert got == values[: i + 1][in_window].max()
         assert swm.value == got
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["interpreted", "compiled"])
+def test_a_batch_of_samples_is_the_same_as_pushing_them_in_turn(compiled):
+    """push_many against push one by one: the same supremum after every batch, batches of 0 to 9
+    samples across ring growth; a refused sample in a batch raises what push raises and keeps the
+    samples before it (as pushing them in turn would have)."""
+    rng = np.random.default_rng(1)
+    times = np.cumsum(rng.choice([0.0, 0.001, 0.004, 0.02], size=300))
+    values = rng.exponential(1.0, size=300)
+    one, many = SlidingWindowMax(window=0.03), SlidingWindowMax(window=0.03, compiled=compiled)
+    start = 0
+    while start < times.size:
+        stop = min(times.size, start + int(rng.integers(0, 10)))
+        for t, v in zip(times[start:stop].tolist(), values[start:stop].tolist()):
+            one.push(t, v)
+        many.push_many(times[start:stop], values[start:stop])
+        assert many.value == one.value
+        start = stop
+    for bad, match in ((np.nan, "non-finite"), (-1.0, "back")):
+        window = SlidingWindowMax(window=0.03, compiled=compiled)
+        t_bad = times[-1] + 0.001 if np.isnan(bad) else bad
+        with pytest.raises(TestbedError, match=match):
+            window.push_many(np.array([times[-1], t_bad, times[-1] + 0.002]), np.array([5.0, bad, 9.0]))
+        assert window.value == 5.0  # the sample before the refused one is in, the one after it not
 
 
 def test_sliding_window_at_250_hz_spans_eight_samples_and_resets():

@@ -54,8 +54,8 @@ class CompiledTick:
 
     ``prepare()`` runs before each segment (it writes into ``workspace`` what its Python calls
     changed) and returns the next call's ``tick`` index; ``finish(calls, times, rows)`` runs after
-    it with the number of calls the segment made and its m new commands (their times [s], a list,
-    and their rows (m, row_size)), brings the controller's Python objects up to date and returns
+    it with the number of calls the segment made and its m new commands (their times (m,) [s] and
+    their rows (m, row_size), float64 arrays), brings the controller's Python objects up to date and returns
     the command now held and each new command's ``Command.info`` (m dicts; a held call reports the
     info of the command it holds), or None where ``info_columns`` is given: ``info_columns(rows)``
     (k, row_size) -> the info of those rows' commands as columns (name -> (k,) or (k, d) float64,
@@ -67,7 +67,7 @@ class CompiledTick:
     parameters: np.ndarray  # uint8 (p,)
     row_size: int
     prepare: Callable[[], int]
-    finish: Callable[[int, list[float], np.ndarray], tuple[Command, list[dict] | None]]
+    finish: Callable[[int, np.ndarray, np.ndarray], tuple[Command, list[dict] | None]]
     info_columns: Callable[[np.ndarray], dict[str, np.ndarray]] | None = None
 
 

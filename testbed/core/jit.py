@@ -74,6 +74,19 @@ def compile_module(namespace: dict[str, Any]) -> None:
                 namespace[name] = numba.njit(value)
 
 
+def compiled_function(fn):
+    """``fn`` compiled by numba (cached on disk) where :func:`compile_module` compiles, else ``fn``
+    itself: a law of a module that must not import numba for its other users (they run it
+    interpreted), compiled for the callers that ask. It must call no other Python function."""
+    if not compiled():
+        return fn
+    numba = _numba()
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError:  # no folder numba can write its cache to (compile_module warns of it)
+        return numba.njit(fn)
+
+
 def compiled() -> bool:
     """True where :func:`compile_module` compiles (numba imported, not disabled, not a mutation run)."""
     return _numba() is not None and not _WHY_NOT and "MUTANT_UNDER_TEST" not in os.environ

@@ -232,7 +232,7 @@ class Segment:
             measurement = self._last_measurement(meas_time[-1], raw[-1], filtered[-1])
         if c1 > c0:
             held_info = command.info  # what the calls before the segment's first new command report
-            command, infos = tick.finish(c1 - c0, self._new_at[n0:n1].tolist(), self._rows[n0:n1])
+            command, infos = tick.finish(c1 - c0, self._new_at[n0:n1], self._rows[n0:n1])
             call_times = self._called_at[c0:c1].tolist()
             for t in call_times[:leading]:
                 info_log.add(t, held_info)
