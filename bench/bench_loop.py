@@ -33,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,7 +142,11 @@ def _child(scenario: str, controller: str, timed: bool, buckets: bool = False) -
                     setattr(obj, key, wrap(value, f"C {type(obj).__name__}.{key}"))
                 elif hasattr(value, "py_func") and hasattr(value, "overloads"):  # a numba-compiled law
                     setattr(obj, key, wrap(value, f"numba {type(obj).__name__}.{key}"))
-                elif hasattr(value, "__dict__") and not isinstance(value, type) and type(value).__module__ != "mujoco":
+                elif (
+                    hasattr(value, "__dict__")
+                    and not isinstance(value, (type, types.ModuleType))  # a module's laws may call one another
+                    and type(value).__module__ != "mujoco"
+                ):
                     todo.append((value, f"{path}.{key}"))
                 elif isinstance(value, (list, tuple, dict)):
                     for item in value.values() if isinstance(value, dict) else value:

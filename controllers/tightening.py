@@ -123,8 +123,10 @@ class SlidingWindowMax:
         self._ends = np.zeros(3, dtype=np.int64)
         self._last = np.full(1, -np.inf)
         self._one = np.zeros((2, 1))  # [t], [value] of a single push
-        if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample
+        if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample:
             self.push_many(self._one[0], self._one[1])
+            rows = np.zeros((2, 2))  # and for values in a column of a table (the compiled segment's rows)
+            self.push_many(np.zeros(2), rows[:, 1])
             self.reset()
 
     def reset(self) -> None:
@@ -135,8 +137,9 @@ class SlidingWindowMax:
         """Add the sample ``value`` at time ``t`` [s] (non-decreasing) and return the max."""
         one = self._one
         one[0, 0], one[1, 0] = t, value
-        self.push_many(one[0], one[1])
-        return self.value
+        if not self._push(self._ring, self._ends, self._last, one[0], one[1], self.window):
+            self.push_many(one[0], one[1])  # refused: raises, or grows the ring and pushes it
+        return self._ring[1, self._ends[0]].item()  # the window holds the sample now
 
     def push_many(self, times: np.ndarray, values: np.ndarray) -> None:
         """:meth:`push` of each sample in turn: times (k,) [s] and values (k,), float64 arrays."""
@@ -239,9 +242,17 @@ def rate_bounds(*, residue_sup: float, config: TighteningConfig) -> RateBounds:
     """(45): ``Ω_max - (τ̄_res / L)(e^{L k T/N} - 1)``, floored; ``residue_sup`` τ̄_res [rad/s²]."""
     if not (math.isfinite(residue_sup) and residue_sup >= 0):
         raise TestbedError(f"rate tightening needs a finite residue >= 0, got {residue_sup!r}")
-    bound, radius, floor_hit = _laws.tightened_rate_bounds(
-        residue_sup, config.lipschitz, _growth(config), config.rate_max, config.rate_floor_value
-    )
+    return _rate_bounds(residue_sup, _rate_law_arguments(config))
+
+
+def _rate_law_arguments(config: TighteningConfig) -> tuple:
+    """What (45)'s law takes besides τ̄_res: L [1/s], ``e^{L k T/N} - 1`` (N+1,), Ω_max and the floor [rad/s]."""
+    return config.lipschitz, _growth(config), config.rate_max, config.rate_floor_value
+
+
+def _rate_bounds(residue_sup: float, arguments: tuple) -> RateBounds:
+    """(45) of a checked τ̄_res [rad/s²] (:func:`rate_bounds`), the law's other ``arguments`` given."""
+    bound, radius, floor_hit = _laws.tightened_rate_bounds(residue_sup, *arguments)
     return RateBounds(bound=bound, radius=radius, floor_hit=floor_hit)
 
 
@@ -251,7 +262,16 @@ def input_bounds(*, residue_sup: float, u_min: float, u_max: float, config: Tigh
         raise TestbedError(f"input tightening needs a finite residue >= 0, got {residue_sup!r}")
     if not u_min < u_max:
         raise TestbedError(f"input tightening needs u_min < u_max, got {u_min}, {u_max} N")
-    max_shrink = 0.5 * (1.0 - config.input_min_width_fraction) * (u_max - u_min)
+    return _input_bounds(residue_sup, u_min, u_max, _max_shrink(u_min, u_max, config))
+
+
+def _max_shrink(u_min: float, u_max: float, config: TighteningConfig) -> float:
+    """The most (46) shrinks the box per side [N]: it keeps ``input_min_width_fraction`` of its width."""
+    return 0.5 * (1.0 - config.input_min_width_fraction) * (u_max - u_min)
+
+
+def _input_bounds(residue_sup: float, u_min: float, u_max: float, max_shrink: float) -> InputBounds:
+    """(46) of a checked ū_res [N] (:func:`input_bounds`) and the box's largest shrink [N]."""
     shrink = min(residue_sup, max_shrink)
     return InputBounds(lo=u_min + shrink, hi=u_max - shrink, shrink=shrink, floor_hit=bool(residue_sup > max_shrink))
 
@@ -275,6 +295,10 @@ class ConstraintTightener:
         self.config = config
         self._tau = SlidingWindowMax(window=config.window, compiled=True)
         self._u = SlidingWindowMax(window=config.window, compiled=True)
+        # what every set's laws take besides the suprema (they are checked once, here)
+        input_bounds(residue_sup=0.0, u_min=params.thrust_min, u_max=params.thrust_max, config=config)
+        self._rate_arguments = _rate_law_arguments(config)
+        self._box = (params.thrust_min, params.thrust_max, _max_shrink(params.thrust_min, params.thrust_max, config))
         rate_bounds(residue_sup=0.0, config=config)  # its law compiled (or loaded) now, not in the first solve
         self.reset()
 
@@ -300,10 +324,12 @@ class ConstraintTightener:
     def sets(self) -> TightenedSets:
         """Tightened sets from the current window suprema (call once per NMPC solve)."""
         tau_sup, u_sup = self._tau.value, self._u.value
-        rate = rate_bounds(residue_sup=tau_sup, config=self.config)
-        inputs = input_bounds(
-            residue_sup=u_sup, u_min=self.params.thrust_min, u_max=self.params.thrust_max, config=self.config
-        )
+        if not (tau_sup >= 0.0 and u_sup >= 0.0):  # (finite: the windows refuse what is not) a negative residue
+            rate_bounds(residue_sup=tau_sup, config=self.config)  # raises, naming it
+            u_min, u_max, _ = self._box
+            input_bounds(residue_sup=u_sup, u_min=u_min, u_max=u_max, config=self.config)
+        rate = _rate_bounds(tau_sup, self._rate_arguments)
+        inputs = _input_bounds(u_sup, *self._box)
         self._n_sets += 1
         hits = int(np.count_nonzero(rate.floor_hit))
         if hits:

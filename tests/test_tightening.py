@@ -157,6 +157,13 @@ def test_bad_residues_and_configs_are_rejected():
         input_bounds(residue_sup=-1.0, u_min=0.0, u_max=8.5, config=CONFIG)
     with pytest.raises(TestbedError):
         TighteningConfig(input_min_width_fraction=0.0)
+    for torque, thrust, what in ((-1.0, 0.0, "rate"), (0.0, -1.0, "input")):  # residues handed to update()
+        tightener = ConstraintTightener(PARAMS)
+        tightener.update(t=0.0, torque_residue=torque, input_residue=thrust)
+        with pytest.raises(TestbedError, match=f"{what} tightening needs a finite residue >= 0"):
+            tightener.sets()
+    with pytest.raises(TestbedError, match="non-finite"):
+        tightener.update(t=0.01, torque_residue=np.inf, input_residue=0.0)
 
 
 # --------------------------------------------------------------------------- Lipschitz

@@ -337,9 +337,18 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
         if self._ocp is not None:  # the warm solves' problem in one compiled pass (rti_problem)
             from controllers.nmpc import rti_problem  # here: the wing's solvers import this module, not numba
 
-            self._problem = rti_problem
             self._prepared = rti_problem.prepared
+            self._guess_modes = (rti_problem.GUESS_GATHER, rti_problem.GUESS_SHIFT)  # whole stage, fraction
+            self._problem_prepared = rti_problem.PREPARED
             self._guess = np.zeros(self.layout.nw)  # the warm start of the solve in progress
+            # compiled, or loaded from numba's cache, now rather than in the loop's first warm solve: on
+            # a reference that is not finite, so that it writes nothing
+            n, ocp = config.steps, self._ocp
+            self._prepared(
+                ocp.x0, np.full((n + 1, NX), np.nan), self._u_lo, self._u_lo, self._u_hi, self._rate,
+                rti_problem.GUESS_GATHER, self._guess, *self._shift.weights(1.0), self._shift.quaternions,
+                self._guess, ocp.w, ocp.x0, ocp.p, ocp.p_terminal,
+            )  # fmt: skip
         logger.debug(
             "RTI NMPC: %d variables, %d constraints, QP %s (%s), H %s nnz, A %s nnz",
             self.layout.nw,
@@ -371,13 +380,12 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
         if arrays is not None:
             x0, x_ref, u_ref, rate, u_lo, u_hi = arrays
             stages = 1.0 if elapsed is None else float(elapsed) / self.config.dt
-            problem = self._problem
             code = self._prepared(
                 x0, x_ref, u_ref, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU), rate,
-                problem.GUESS_GATHER if stages == 1.0 else problem.GUESS_SHIFT, self._w, *self._shift.weights(stages),
-                self._shift.quaternions, self._guess, ocp.w, ocp.x0, ocp.p, ocp.p_terminal,
+                self._guess_modes[stages != 1.0], self._w, *self._shift.weights(stages), self._shift.quaternions,
+                self._guess, ocp.w, ocp.x0, ocp.p, ocp.p_terminal,
             )  # fmt: skip
-            if code == problem.PREPARED:
+            if code == self._problem_prepared:
                 self._retries = RetryStats()
                 w, iterations, ok, detail = self._attempt(self._guess, solve=self._iterate)
                 if not ok:
