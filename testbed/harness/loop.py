@@ -21,7 +21,7 @@ import time as _time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import chain, repeat
+from itertools import chain
 from operator import itemgetter
 from typing import Any
 
@@ -97,49 +97,85 @@ class _InfoLog:
     _NUMBERS = frozenset((bool, float, int, np.float64, type(None)))  # booleans among plain numbers
     _AS_FLOAT = {True: 1.0, False: 0.0}  # (1 and 0, equal keys, become 1.0 and 0.0: a float column anyway)
 
-    def _column(self, key: str) -> list[Any]:
-        column = list(map(dict.get, self._rows, repeat(key)))  # = [row.get(key) for row in rows], in C
-        types = set(map(type, column))
+    def _kept(self, values: tuple) -> tuple[tuple | list, bool]:
+        """(``values`` of one key as the log keeps them: booleans as floats, other types than numbers,
+        strings, arrays, lists and tuples None; whether one is None)."""
+        types = set(map(type, values))
         if types <= self._PLAIN:  # the usual case: nothing to convert or drop
-            return column
+            return values, type(None) in types
         if types <= self._NUMBERS:  # booleans as floats, in C
-            return list(map(self._AS_FLOAT.get, column, column))
-        return [self._value(v) for v in column]
+            return list(map(self._AS_FLOAT.get, values, values)), type(None) in types
+        kept = [self._value(v) for v in values]
+        return kept, any(v is None for v in kept)
 
-    @property
-    def values(self) -> dict[str, list[Any]]:
-        """Key -> one entry per update logged by :meth:`add` (None where the update did not report
-        it), keys in the order they first appeared."""
-        return {key: column for key, (column, _) in self._ordered(self._keys()).items()}
-
-    def _keys(self) -> dict[str, None]:
-        keys: dict[str, None] = {}
-        seen: set[frozenset] = set()
-        for row in self._rows:
-            shape = frozenset(row)
-            if shape in seen:  # the usual case: the same keys as an earlier update
+    def _parts(self) -> dict[str, list[tuple[list[int], Any, bool]]]:
+        """Key -> its values in the dict updates, as (the updates' indices, their kept values, whether
+        one is None) per set of keys the updates have (in C: the updates of one key set share an
+        itemgetter)."""
+        rows = self._rows
+        groups: dict[tuple, list[int]] = {}
+        for i, shape in enumerate(map(tuple, rows)):
+            group = groups.get(shape)
+            if group is None:
+                groups[shape] = [i]
+            else:
+                group.append(i)
+        parts: dict[str, list[tuple[list[int], Any, bool]]] = {}
+        for shape, updates in groups.items():
+            if not shape:
                 continue
-            seen.add(shape)
-            keys.update(dict.fromkeys(row))
-        return keys
+            values = map(itemgetter(*shape), map(rows.__getitem__, updates))
+            columns = zip(*values) if len(shape) > 1 else (tuple(values),)
+            for key, column in zip(shape, columns):
+                parts.setdefault(key, []).append((updates, *self._kept(column)))
+        return parts
 
-    def _ordered(self, keys) -> dict[str, tuple[list[Any], int]]:
-        """Key -> (its column, the first update with a kept value), in the order each first had a
-        kept value; within one update, in that update's order (keys never kept left out)."""
-        columns = {key: self._column(key) for key in keys}
-        first = {key: next((i for i, v in enumerate(c) if v is not None), -1) for key, c in columns.items()}
-        order = sorted(
-            (key for key in columns if first[key] >= 0),
-            key=lambda key: (first[key], list(self._rows[first[key]]).index(key)),
-        )
-        return {key: (columns[key], first[key]) for key in order}
+    def _dict_columns(self) -> dict[str, tuple[np.ndarray, int]]:
+        """Key -> (its column over the dict updates (:meth:`_as_array`), the first update with a kept
+        value), in the order each first had a kept value; within one update, in that update's order
+        (keys never kept left out)."""
+        parts = self._parts()
+        first: dict[str, tuple[int, Any]] = {}  # key -> (first update with a kept value, that value)
+        for key, key_parts in parts.items():
+            for updates, values, _ in key_parts:
+                j = next((j for j, v in enumerate(values) if v is not None), None)
+                if j is not None and (key not in first or updates[j] < first[key][0]):
+                    first[key] = (updates[j], values[j])
+        rows = self._rows
+        order = sorted(first, key=lambda key: (first[key][0], list(rows[first[key][0]]).index(key)))
+        return {key: (self._column_array(parts[key], first[key][1]), first[key][0]) for key in order}
+
+    def _column_array(self, key_parts: list[tuple[list[int], Any, bool]], sample: Any) -> np.ndarray:
+        """One key's column over the dict updates from its parts (:meth:`_parts`) and its first kept
+        value: numbers (booleans made floats) as floats, arrays (lists, tuples) of one shape as float
+        rows, NaN where an update lacks the key; strings with "" there."""
+        n = len(self._rows)
+        if not isinstance(sample, str):
+            shape = np.shape(sample)
+            column = np.full((n, *shape), np.nan)
+            try:
+                for updates, values, dropped in key_parts:
+                    if dropped:  # an update whose value the log does not keep
+                        raise ValueError
+                    block = np.array(values, dtype=float)
+                    if block.shape != (len(updates), *shape):
+                        raise ValueError
+                    column[updates] = block
+                return column
+            except (ValueError, TypeError):  # a column of mixed kinds: element by element, as below
+                pass
+        column_list: list[Any] = [None] * n
+        for updates, values, _ in key_parts:
+            for i, v in zip(updates, values):
+                column_list[i] = v
+        return self._as_array(column_list)
 
     def arrays(self) -> dict[str, np.ndarray]:
         if self._blocks:
             return self._merged_arrays()
         out = {"ctrl_time": np.asarray(self.time)}
-        for key, (column, _) in self._ordered(self._keys()).items():
-            out[f"ctrl_{key}"] = self._as_array(column)
+        for key, (column, _) in self._dict_columns().items():
+            out[f"ctrl_{key}"] = column
         return out
 
     @staticmethod
@@ -159,18 +195,20 @@ class _InfoLog:
         there. Keys in the order they first had a value (a block's in its source's order, after a
         dict update's of the same update)."""
         n = len(self.time)
-        at_rows = np.zeros(n, dtype=bool)
-        for start, rows in self._blocks:
-            at_rows[start : start + rows.shape[0]] = True
+        starts, blocks = zip(*self._blocks)
+        edges = np.zeros(n + 1, dtype=np.int64)  # +1 where a block starts, -1 after it ends: blocks do not overlap
+        edges[list(starts)] = 1
+        edges[np.add(starts, list(map(len, blocks)))] -= 1
+        at_rows = np.cumsum(edges[:n]) > 0
         row_updates, dict_updates = np.flatnonzero(at_rows), np.flatnonzero(~at_rows)
-        from_rows = self._source(np.concatenate([rows for _, rows in self._blocks]))
-        from_dicts = self._ordered(self._keys())
+        from_rows = self._source(np.concatenate(blocks))
+        from_dicts = self._dict_columns()
         first: dict[str, tuple[int, int]] = {key: (int(dict_updates[i]), 0) for key, (_, i) in from_dicts.items()}
         for position, key in enumerate(from_rows):  # every row has every key of its source
             first[key] = min(first.get(key, (n, 0)), (int(row_updates[0]), 1 + position))
         out = {"ctrl_time": np.asarray(self.time)}
         for key in sorted(first, key=first.__getitem__):  # stable: a dict update's keys in its own order
-            part = self._as_array(from_dicts[key][0]) if key in from_dicts else None
+            part = from_dicts[key][0] if key in from_dicts else None
             rows = from_rows.get(key)
             sample = part if part is not None else rows
             if sample.dtype.kind == "U":
