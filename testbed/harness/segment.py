@@ -160,6 +160,7 @@ class Segment:
         self._block_start = 0
         self._measurement: Measurement | None = None  # the last one a segment made
         self._info_source = self._info_columns  # (one bound method: the log checks it is one source)
+        self._arrays: tuple | None = None  # run_steps' arguments after the first four, set by the first run
 
     @classmethod
     def build(
@@ -211,14 +212,16 @@ class Segment:
                                     y.ctypes.data)  # fmt: skip
         out, p, tick = self._out, self._plant, self._tick
         m0, c0, n0 = self._counts
-        self._run(
-            k, STAGE_LOG if resume else STAGE_SENSE, n_end, tick.prepare(), self._functions, p.model_address,
-            p.data_address, p.qpos, p.qvel, p.act, p.sensordata, p.ctrl, p.warnings, p.state_gather[0],
-            p.state_gather[1], self._read[0], self._read[1], self._bias, self._ints, self._reals, self._filter_ptrs,
-            self._x, y, self._command, times, states, commands, self._checked, self._raw,
-            self._filtered, self._measured_at, self._called_at, self._held, self._new_at, self._rows, tick.workspace,
-            tick.parameters, out,
-        )  # fmt: skip
+        arrays = self._arrays
+        if arrays is None:  # the same for every segment of the run: its buffers and the loop's logs
+            arrays = self._arrays = (
+                self._functions, p.model_address, p.data_address, p.qpos, p.qvel, p.act, p.sensordata, p.ctrl,
+                p.warnings, p.state_gather[0], p.state_gather[1], self._read[0], self._read[1], self._bias,
+                self._ints, self._reals, self._filter_ptrs, self._x, y, self._command, times, states, commands,
+                self._checked, self._raw, self._filtered, self._measured_at, self._called_at, self._held,
+                self._new_at, self._rows, tick.workspace, tick.parameters, out,
+            )  # fmt: skip
+        self._run(k, STAGE_LOG if resume else STAGE_SENSE, n_end, tick.prepare(), *arrays)
         k_end, stage, m1, c1, n1, leading = out.tolist()
         self._counts = (m1, c1, n1)
         if m1 > m0:
