@@ -388,7 +388,7 @@ class TightlyCoupledController(_IndiCascade):
     )
 
     def _record_residues(self, times: np.ndarray, rows: np.ndarray) -> None:
-        self.tightener.update_many(times, rows[:, laws.Y_TAU_RES], rows[:, laws.Y_U_RES])
+        self.tightener.update_many(times, rows[:, laws.Y_TAU_RES : laws.Y_U_RES + 1])  # (τ_res, u_res) adjacent
 
     def _residue_info(self, t: float, tau_res: float, u_res: float, triggered: bool | None) -> dict:
         """Record the residues (41)-(42) of the sample at t; -> their info and the current sets'."""

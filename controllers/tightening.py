@@ -60,56 +60,63 @@ def input_residue(*, thrusts_cmd: np.ndarray, thrusts_nmpc: np.ndarray) -> float
 
 _TIME_TOL = 1e-9  # s, per second of window: far below any sample period, far above float rounding
 
-# why window_push() refused a sample (ends[2])
+# why window_push() refused a sample (state[1])
 NOT_FINITE, TIME_BACK, FULL = 1, 2, 3
 
 
-def window_push(ring, ends, last, times, values, window) -> int:
-    """The samples ``values`` (k,) at ``times`` (k,) [s], in turn, into a sliding window's monotonic
-    deque, held in the ring buffer ``ring`` (2, capacity) (row 0 the times, row 1 the values,
-    decreasing from the front), ``ends`` [front, size, why] (int) and ``last`` [the latest time]
-    (1,). Samples with time in ``(t - window, t]`` are kept, t the latest: the front is their
-    maximum. -> the number pushed: k, or the index of the first refused, why in ``ends[2]``:
-    NOT_FINITE or TIME_BACK (t before the latest time; nothing changed by it), FULL (no room for
-    it: push it again into a larger ring)."""
-    capacity = ring.shape[1]
-    front, size = ends[0], ends[1]
+def window_push(ring, ends, state, times, values, window) -> int:
+    """The samples at ``times`` (k,) [s], each of ``values`` (k, C) one per channel, in turn into
+    the monotonic deques of C sliding windows on one time axis: channel c's deque in the ring
+    buffer ``ring[c]`` (2, capacity) (row 0 the times, row 1 the values, decreasing from the
+    front) between ``ends[c]`` = [front, size] (int), ``state`` = [the latest time, why]. Samples
+    with time in ``(t - window, t]`` are kept, t the latest: each front is its channel's maximum.
+    -> the number pushed: k, or the index of the first refused, why in ``state[1]``: NOT_FINITE
+    or TIME_BACK (t before the latest time; nothing changed by it), FULL (a ring had no room for
+    it: push it again into larger rings; pushing a sample again changes nothing)."""
+    channels, capacity = ring.shape[0], ring.shape[2]
     for i in range(times.shape[0]):
-        t, value = times[i], values[i]
-        if not (math.isfinite(t) and math.isfinite(value)):
-            ends[0], ends[1], ends[2] = front, size, NOT_FINITE
+        t = times[i]
+        finite = math.isfinite(t)
+        for c in range(channels):
+            finite = finite and math.isfinite(values[i, c])
+        if not finite:
+            state[1] = NOT_FINITE
             return i
-        if t < last[0]:
-            ends[0], ends[1], ends[2] = front, size, TIME_BACK
+        if t < state[0]:
+            state[1] = TIME_BACK
             return i
-        last[0] = t
-        while size > 0 and ring[1, (front + size - 1) % capacity] <= value:
-            size -= 1
-        if size == capacity:
-            ends[0], ends[1], ends[2] = front, size, FULL
-            return i
-        back = (front + size) % capacity
-        ring[0, back], ring[1, back] = t, value
-        size += 1
+        state[0] = t
         # the open end t - window, with room for the rounding of sample times on a grid: at 100 Hz
         # a 0.03 s window holds 3 samples, not 3 or 4 depending on how t - 0.03 rounds
         edge = t - window + _TIME_TOL * max(1.0, window)
-        while size > 0 and ring[0, front] <= edge:
-            front = (front + 1) % capacity
-            size -= 1
-    ends[0], ends[1] = front, size
+        for c in range(channels):
+            value, front, size = values[i, c], ends[c, 0], ends[c, 1]
+            while size > 0 and ring[c, 1, (front + size - 1) % capacity] <= value:
+                size -= 1
+            if size == capacity:
+                ends[c, 1] = size
+                state[1] = FULL
+                return i
+            back = (front + size) % capacity
+            ring[c, 0, back], ring[c, 1, back] = t, value
+            size += 1
+            while size > 0 and ring[c, 0, front] <= edge:
+                front = (front + 1) % capacity
+                size -= 1
+            ends[c, 0], ends[c, 1] = front, size
     return times.shape[0]
 
 
 class SlidingWindowMax:
-    """Supremum of the samples with time in ``(t - window, t]``, t the latest sample time.
+    """Supremum of the samples with time in ``(t - window, t]``, t the latest sample time, of each
+    of ``channels`` signals sampled together.
 
-    A monotonic deque (each sample enters and leaves once: O(1) amortised) in a ring buffer, by
+    Monotonic deques (each sample enters and leaves once: O(1) amortised) in ring buffers, by
     :func:`window_push`: ``compiled`` runs it compiled (numba: the quadrotor's tightener), else
     interpreted (the wing's controllers, which never import numba). Empty window -> 0.
     """
 
-    def __init__(self, *, window: float, compiled: bool = False) -> None:
+    def __init__(self, *, window: float, channels: int = 1, compiled: bool = False) -> None:
         if not window > 0:
             raise TestbedError(f"SlidingWindowMax needs window > 0 s, got {window!r}")
         self.window = float(window)
@@ -119,54 +126,68 @@ class SlidingWindowMax:
             self._push = compiled_function(window_push)
         else:
             self._push = window_push
-        self._ring = np.zeros((2, 8))
-        self._ends = np.zeros(3, dtype=np.int64)
-        self._last = np.full(1, -np.inf)
-        self._one = np.zeros((2, 1))  # [t], [value] of a single push
+        self._ring = np.zeros((channels, 2, 8))
+        self._ends = np.zeros((channels, 2), dtype=np.int64)
+        self._state = np.array([-np.inf, 0.0])
+        self._one = (np.zeros(1), np.zeros((1, channels)))  # the time and values of a single push
         if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample:
-            self.push_many(self._one[0], self._one[1])
-            rows = np.zeros((2, 2))  # and for values in a column of a table (the compiled segment's rows)
-            self.push_many(np.zeros(2), rows[:, 1])
+            self.push_many(*self._one)
+            rows = np.zeros((2, channels + 2))  # and for values in columns of a table (the compiled segment's rows)
+            self.push_many(np.zeros(2), rows[:, 1 : 1 + channels])
             self.reset()
 
     def reset(self) -> None:
         self._ends[:] = 0
-        self._last[0] = -np.inf
+        self._state[0] = -np.inf
 
-    def push(self, t: float, value: float) -> float:
-        """Add the sample ``value`` at time ``t`` [s] (non-decreasing) and return the max."""
-        one = self._one
-        one[0, 0], one[1, 0] = t, value
-        if not self._push(self._ring, self._ends, self._last, one[0], one[1], self.window):
-            self.push_many(one[0], one[1])  # refused: raises, or grows the ring and pushes it
-        return self._ring[1, self._ends[0]].item()  # the window holds the sample now
+    def push(self, t: float, *values: float) -> float:
+        """Add the sample of each channel, ``values``, at time ``t`` [s] (non-decreasing) and return
+        the first channel's max."""
+        times, row = self._one
+        times[0] = t
+        row[0] = values
+        if not self._push(self._ring, self._ends, self._state, times, row, self.window):
+            self.push_many(times, row)  # refused: raises, or grows the rings and pushes it
+        return self._ring[0, 1, self._ends[0, 0]].item()  # the window holds the sample now
 
     def push_many(self, times: np.ndarray, values: np.ndarray) -> None:
-        """:meth:`push` of each sample in turn: times (k,) [s] and values (k,), float64 arrays."""
+        """:meth:`push` of each sample in turn: times (k,) [s], values (k, channels) (or (k,) for
+        one channel), float64 arrays."""
+        if values.ndim == 1:
+            values = values.reshape(-1, 1)
         done, n = 0, times.shape[0]
         while True:
-            done += self._push(self._ring, self._ends, self._last, times[done:], values[done:], self.window)
+            done += self._push(self._ring, self._ends, self._state, times[done:], values[done:], self.window)
             if done == n:
                 return
-            why = self._ends[2]
+            why = self._state[1]
             if why == NOT_FINITE:
-                raise TestbedError(f"SlidingWindowMax got a non-finite sample (t={times[done]}, value={values[done]})")
+                raise TestbedError(
+                    f"SlidingWindowMax got a non-finite sample (t={times[done]}, value={values[done].tolist()})"
+                )
             if why == TIME_BACK:
-                raise TestbedError(f"SlidingWindowMax: time went back from {self._last[0]} to {times[done]} s")
-            self._grow()  # FULL: that sample again, into the larger ring
+                raise TestbedError(f"SlidingWindowMax: time went back from {self._state[0]} to {times[done]} s")
+            self._grow()  # FULL: that sample again, into the larger rings
 
     def _grow(self) -> None:
-        """The ring twice as large, the deque laid out from its start."""
-        front, size = int(self._ends[0]), int(self._ends[1])
-        capacity = self._ring.shape[1]
-        ring = np.zeros((2, 2 * capacity))
-        ring[:, :size] = self._ring[:, (front + np.arange(size)) % capacity]
-        self._ring, self._ends[0] = ring, 0
+        """The rings twice as large, each deque laid out from its start."""
+        channels, _, capacity = self._ring.shape
+        ring = np.zeros((channels, 2, 2 * capacity))
+        for c, (front, size) in enumerate(self._ends.tolist()):
+            ring[c, :, :size] = self._ring[c][:, (front + np.arange(size)) % capacity]
+        self._ring = ring
+        self._ends[:, 0] = 0
 
     @property
     def value(self) -> float:
-        front, size, _ = self._ends.tolist()
-        return self._ring[1, front].item() if size else 0.0
+        """The first channel's supremum."""
+        return self.maxima[0]
+
+    @property
+    def maxima(self) -> list[float]:
+        """Each channel's supremum."""
+        ring = self._ring
+        return [ring[c, 1, front].item() if size else 0.0 for c, (front, size) in enumerate(self._ends.tolist())]
 
 
 # --------------------------------------------------------------------------- tightened sets
@@ -293,8 +314,7 @@ class ConstraintTightener:
     def __init__(self, params: QuadrotorParams, config: TighteningConfig = TighteningConfig()) -> None:
         self.params = params
         self.config = config
-        self._tau = SlidingWindowMax(window=config.window, compiled=True)
-        self._u = SlidingWindowMax(window=config.window, compiled=True)
+        self._windows = SlidingWindowMax(window=config.window, channels=2, compiled=True)  # τ_res, u_res
         # what every set's laws take besides the suprema (they are checked once, here)
         input_bounds(residue_sup=0.0, u_min=params.thrust_min, u_max=params.thrust_max, config=config)
         self._rate_arguments = _rate_law_arguments(config)
@@ -303,8 +323,7 @@ class ConstraintTightener:
         self.reset()
 
     def reset(self) -> None:
-        self._tau.reset()
-        self._u.reset()
+        self._windows.reset()
         self._n_sets = 0
         self._n_rate_floor_sets = 0
         self._n_rate_floor_stages = 0
@@ -312,18 +331,16 @@ class ConstraintTightener:
 
     def update(self, *, t: float, torque_residue: float, input_residue: float) -> None:
         """Record the residues (41) [rad/s²] and (42) [N] of the INDI step at time t [s]."""
-        self._tau.push(t, torque_residue)
-        self._u.push(t, input_residue)
+        self._windows.push(t, torque_residue, input_residue)
 
-    def update_many(self, times: np.ndarray, torque_residues: np.ndarray, input_residues: np.ndarray) -> None:
-        """:meth:`update` of each sample in turn, in one compiled call a window: times (k,) [s], the
-        residues (41) (k,) [rad/s²] and (42) (k,) [N], float64 arrays."""
-        self._tau.push_many(times, torque_residues)
-        self._u.push_many(times, input_residues)
+    def update_many(self, times: np.ndarray, residues: np.ndarray) -> None:
+        """:meth:`update` of each sample in turn, in one compiled call: times (k,) [s] and the
+        residues (k, 2), [(41) [rad/s²], (42) [N]] a row, float64 arrays."""
+        self._windows.push_many(times, residues)
 
     def sets(self) -> TightenedSets:
         """Tightened sets from the current window suprema (call once per NMPC solve)."""
-        tau_sup, u_sup = self._tau.value, self._u.value
+        tau_sup, u_sup = self._windows.maxima
         if not (tau_sup >= 0.0 and u_sup >= 0.0):  # (finite: the windows refuse what is not) a negative residue
             rate_bounds(residue_sup=tau_sup, config=self.config)  # raises, naming it
             u_min, u_max, _ = self._box

@@ -84,6 +84,28 @@ def test_a_batch_of_samples_is_the_same_as_pushing_them_in_turn(compiled):
         assert window.value == 5.0  # the sample before the refused one is in, the one after it not
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["interpreted", "compiled"])
+def test_channels_on_one_time_axis_are_windows_of_their_own(compiled):
+    """Two channels sampled together (the tightener's τ_res and u_res) against one window each, in
+    batches across ring growth; a sample with one non-finite channel is refused for both."""
+    rng = np.random.default_rng(2)
+    times = np.cumsum(rng.choice([0.0, 0.002, 0.004, 0.03], size=200))
+    values = np.column_stack([rng.exponential(1.0, 200), np.sort(rng.exponential(1.0, 200))[::-1]])
+    pair = SlidingWindowMax(window=0.03, channels=2, compiled=compiled)
+    alone = [SlidingWindowMax(window=0.03), SlidingWindowMax(window=0.03)]
+    for start in range(0, 200, 7):
+        rows = np.zeros((7, 5))[: times[start : start + 7].size]
+        rows[:, 2:4] = values[start : start + 7]
+        pair.push_many(times[start : start + 7], rows[:, 2:4])  # columns of a table, as the segment's
+        for c, window in enumerate(alone):
+            window.push_many(times[start : start + 7], values[start : start + 7, c])
+        assert pair.maxima == [window.value for window in alone]
+    with pytest.raises(TestbedError, match="non-finite"):
+        pair.push(times[-1] + 0.001, 1e3, np.nan)
+    assert pair.maxima == [window.value for window in alone]
+    assert pair.push(times[-1] + 0.001, 1e3, 1e3) == 1e3 and pair.maxima == [1e3, 1e3]
+
+
 def test_sliding_window_at_250_hz_spans_eight_samples_and_resets():
     swm = SlidingWindowMax(window=0.03)
     swm.push(0.0, 10.0)
