@@ -69,7 +69,8 @@ def window_push(ring, ends, state, times, values, window) -> int:
     the monotonic deques of C sliding windows on one time axis: channel c's deque in the ring
     buffer ``ring[c]`` (2, capacity) (row 0 the times, row 1 the values, decreasing from the
     front) between ``ends[c]`` = [front, size] (int), ``state`` = [the latest time, why]. Samples
-    with time in ``(t - window, t]`` are kept, t the latest: each front is its channel's maximum.
+    with time in ``(t - window, t]`` are kept, t the latest: each front is its channel's maximum,
+    kept in ``state[2 + c]`` too (0: an empty window).
     -> the number pushed: k, or the index of the first refused, why in ``state[1]``: NOT_FINITE
     or TIME_BACK (t before the latest time; nothing changed by it), FULL (a ring had no room for
     it: push it again into larger rings; pushing a sample again changes nothing)."""
@@ -104,6 +105,7 @@ def window_push(ring, ends, state, times, values, window) -> int:
                 front = (front + 1) % capacity
                 size -= 1
             ends[c, 0], ends[c, 1] = front, size
+            state[2 + c] = ring[c, 1, front] if size > 0 else 0.0
     return times.shape[0]
 
 
@@ -128,7 +130,8 @@ class SlidingWindowMax:
             self._push = window_push
         self._ring = np.zeros((channels, 2, 8))
         self._ends = np.zeros((channels, 2), dtype=np.int64)
-        self._state = np.array([-np.inf, 0.0])
+        self._state = np.zeros(2 + channels)  # [the latest time, why a sample was refused, each channel's max]
+        self._state[0] = -np.inf
         self._one = (np.zeros(1), np.zeros((1, channels)))  # the time and values of a single push
         if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample:
             self.push_many(*self._one)
@@ -138,6 +141,7 @@ class SlidingWindowMax:
 
     def reset(self) -> None:
         self._ends[:] = 0
+        self._state[:] = 0.0
         self._state[0] = -np.inf
 
     def push(self, t: float, *values: float) -> float:
@@ -148,7 +152,7 @@ class SlidingWindowMax:
         row[0] = values
         if not self._push(self._ring, self._ends, self._state, times, row, self.window):
             self.push_many(times, row)  # refused: raises, or grows the rings and pushes it
-        return self._ring[0, 1, self._ends[0, 0]].item()  # the window holds the sample now
+        return self._state[2].item()
 
     def push_many(self, times: np.ndarray, values: np.ndarray) -> None:
         """:meth:`push` of each sample in turn: times (k,) [s], values (k, channels) (or (k,) for
@@ -181,13 +185,12 @@ class SlidingWindowMax:
     @property
     def value(self) -> float:
         """The first channel's supremum."""
-        return self.maxima[0]
+        return self._state[2].item()
 
     @property
     def maxima(self) -> list[float]:
         """Each channel's supremum."""
-        ring = self._ring
-        return [ring[c, 1, front].item() if size else 0.0 for c, (front, size) in enumerate(self._ends.tolist())]
+        return self._state[2:].tolist()
 
 
 # --------------------------------------------------------------------------- tightened sets
