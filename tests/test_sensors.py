@@ -200,3 +200,21 @@ def test_tick_of_an_undelayed_suite_takes_odd_readings_and_names_a_missing_chann
         rng=np.random.default_rng(0),
     )
     np.testing.assert_array_equal(scalar.tick(0, lambda: {"s": 2.5}).raw["s"], [2.5])
+
+
+def test_stacked_channels_read_as_the_eager_measurements_dicts():
+    """The compiled segment's lazy Measurement (StackedChannels) against the one the suite builds
+    for the Python loop: the same keys in order, the same values, and views of the stacked reading."""
+    from testbed.harness.sensors import StackedChannels
+
+    slices = {"gyro": slice(0, 3), "attitude": slice(3, 7), "rotor_speed": slice(7, 11)}
+    stacked = np.arange(11.0)
+    lazy = StackedChannels(stacked, slices)
+    eager = {name: stacked[sl] for name, sl in slices.items()}
+    assert list(lazy) == list(eager) and len(lazy) == 3 and "gyro" in lazy and "position" not in lazy
+    for name in eager:
+        np.testing.assert_array_equal(lazy[name], eager[name])
+        assert np.shares_memory(lazy[name], stacked)
+    assert {k: v.tolist() for k, v in dict(lazy).items()} == {k: v.tolist() for k, v in eager.items()}
+    with pytest.raises(KeyError):
+        lazy["position"]

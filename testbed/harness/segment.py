@@ -255,7 +255,9 @@ class Segment:
 
     def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:
         """The Measurement the controller's Python call gets: the suite's, the channels as views of the rows."""
-        self._measurement = self._suite._stacked_measurement(t, raw, None if self._filter is None else filtered)
+        self._measurement = self._suite._stacked_measurement(
+            t, raw, None if self._filter is None else filtered, lazy=True
+        )
         return self._measurement
 
     def check_plant(self) -> None:
