@@ -357,7 +357,7 @@ class TightlyCoupledController(_IndiCascade):
         # on Python floats and tuples: each numpy call on these short arrays costs more than the work)
         report = (
             min(bound.tolist()),  # = float(bound.min()) of the finite bounds
-            float(True in sets.rate.floor_hit.tolist()),  # = .any() of the bool array
+            float(sets.rate.floor_stages > 0),  # = .any() of floor_hit
             sets.inputs.hi,
         )
         self._sets_info = dict(zip(_SETS_INFO, report))

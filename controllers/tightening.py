@@ -229,11 +229,13 @@ class TighteningConfig:
 @dataclass(frozen=True)
 class RateBounds:
     """Per-stage half-width of the tightened body-rate box, k = 0..N: ``bound`` (N+1,)
-    [rad/s], the Grönwall ``radius`` (N+1,) [rad/s], and ``floor_hit`` (N+1,) bool."""
+    [rad/s], the Grönwall ``radius`` (N+1,) [rad/s], ``floor_hit`` (N+1,) bool, and at how many
+    stages the floor engaged."""
 
     bound: np.ndarray
     radius: np.ndarray
     floor_hit: np.ndarray
+    floor_stages: int
 
 
 @dataclass(frozen=True)
@@ -276,8 +278,8 @@ def _rate_law_arguments(config: TighteningConfig) -> tuple:
 
 def _rate_bounds(residue_sup: float, arguments: tuple) -> RateBounds:
     """(45) of a checked τ̄_res [rad/s²] (:func:`rate_bounds`), the law's other ``arguments`` given."""
-    bound, radius, floor_hit = _laws.tightened_rate_bounds(residue_sup, *arguments)
-    return RateBounds(bound=bound, radius=radius, floor_hit=floor_hit)
+    bound, radius, floor_hit, hits = _laws.tightened_rate_bounds(residue_sup, *arguments)
+    return RateBounds(bound=bound, radius=radius, floor_hit=floor_hit, floor_stages=hits)
 
 
 def input_bounds(*, residue_sup: float, u_min: float, u_max: float, config: TighteningConfig) -> InputBounds:
@@ -351,7 +353,7 @@ class ConstraintTightener:
         rate = _rate_bounds(tau_sup, self._rate_arguments)
         inputs = _input_bounds(u_sup, *self._box)
         self._n_sets += 1
-        hits = int(np.count_nonzero(rate.floor_hit))
+        hits = rate.floor_stages
         if hits:
             self._n_rate_floor_sets += 1
             self._n_rate_floor_stages += hits

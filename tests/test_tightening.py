@@ -280,4 +280,5 @@ def test_rate_bounds_equal_the_formula_of_45_to_the_bit(residue):
     np.testing.assert_array_equal(bounds.radius, radius)
     np.testing.assert_array_equal(bounds.bound, np.maximum(raw, CONFIG.rate_floor_value))
     np.testing.assert_array_equal(bounds.floor_hit, raw < CONFIG.rate_floor_value)
+    assert bounds.floor_stages == np.count_nonzero(raw < CONFIG.rate_floor_value)
     assert bounds.bound.dtype == np.float64 and bounds.floor_hit.dtype == bool

@@ -414,16 +414,18 @@ def input_residue(thrusts_cmd, thrusts_nmpc) -> float:
 def tightened_rate_bounds(residue_sup, lipschitz, growth, rate_max, floor):
     """(45) at the stages k = 0..N of ``growth`` (N+1,) = ``e^{L k T/N} - 1``: the Grönwall radius
     ``(τ̄_res / L) growth`` [rad/s], the bound ``max(Ω_max - radius, floor)`` [rad/s] and where the
-    floor engaged (bool): three (N+1,) arrays."""
+    floor engaged (bool): three (N+1,) arrays; and at how many stages it engaged."""
     n = growth.shape[0]
     radius, bound, floor_hit = np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_)
     scale = residue_sup / lipschitz
+    hits = 0
     for k in range(n):
         radius[k] = scale * growth[k]
         raw = rate_max - radius[k]
         floor_hit[k] = raw < floor
+        hits += raw < floor
         bound[k] = raw if raw >= floor else floor  # np.maximum(raw, floor) for finite values
-    return bound, radius, floor_hit
+    return bound, radius, floor_hit, hits
 
 
 # --------------------------------------------------------------------------- the fused tick
