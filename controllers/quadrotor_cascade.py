@@ -37,8 +37,8 @@ from controllers.indi import (
 )
 from controllers.nmpc_stage import NmpcStage, _signals_from
 from controllers.tightening import ConstraintTightener, input_residue, torque_residue
-from testbed.core import Command, Measurement
-from testbed.core.compiled_steps import CompiledTick
+from testbed.core import Command, Measurement, StackedChannels
+from testbed.core.compiled_steps import TICK_NEW, CompiledTick
 from testbed.core.quadrotor_params import QuadrotorParams
 
 log = logging.getLogger(__name__)
@@ -121,6 +121,12 @@ class _IndiCascade:
             else None
         )
         self._tilt_prioritised = isinstance(inner, TiltPrioritizedINDI)  # the tick reports its trigger
+        # the compiled segment's channel layout (compiled_tick), and the sample's outputs at a Python call on it
+        self._tick_channels: Mapping[str, slice] | None = None
+        self._sample_command, self._sample_row = np.zeros(4), np.zeros(laws.ROW_SIZE)
+        self._cascade_sample = laws.cascade_sample
+        if self.native is not None:  # compiled, or loaded from numba's cache, now rather than in the loop
+            self._warm_cascade_sample()
 
     def reset(self, *, t0: float, measurement: Measurement, reference) -> None:
         self.nmpc.reset()
@@ -181,8 +187,13 @@ class _IndiCascade:
         """The INDI sample at time t with the NMPC plan's setpoint, in one compiled call
         (:meth:`controllers.indi.native.NativeTick.sample`); None where the API path must run it
         (an invalid input: it raises or holds as it always did). The flights' path; the same
-        sample as :meth:`_indi_native` given ``self.nmpc.setpoint(t)``."""
+        sample as :meth:`_indi_native` given ``self.nmpc.setpoint(t)``. On a measurement the
+        compiled segment made, the segment's own sample (:meth:`_segment_sample`) where it can."""
         f = measurement.filtered
+        if type(f) is StackedChannels and f.slices is self._tick_channels:
+            sample = self._segment_sample(t, f.stacked)
+            if sample is not None:
+                return sample
         thrusts, x0, x1, s = self.nmpc.plan_point(t)
         code = self.native.sample(f["accelerometer"], f["gyro"], f["rotor_speed"], f["attitude"], thrusts, x0, x1, s)
         return None if code == native.INVALID else self._native_outputs(t, code, thrusts)
@@ -208,6 +219,33 @@ class _IndiCascade:
         if code == native.OK:
             self.native.outputs[native.Y["saturated"]] = self._saturated(self.native.outputs[native.Y["omega"]])
         return self._native_outputs(t, code, setpoint.thrusts)
+
+    def _segment_sample(self, t: float, filtered: np.ndarray) -> tuple[np.ndarray, dict] | None:
+        """The sample at t on the stacked filtered measurement (n,) as the compiled segment takes it
+        (:func:`laws.cascade_sample` on the current plan: its residues pushed into the window where
+        it is in the workspace) -> (ω_c, its row's info); None where the Python path must run it
+        (the saturated path, an invalid input: the tick's state as it was)."""
+        self.nmpc.write_plan(self.native.workspace)
+        row = self._sample_row
+        code = self._cascade_sample(
+            t, filtered, self._sample_command, row, self.native.workspace, self.native.parameters.view(np.uint8)
+        )
+        if code != TICK_NEW:
+            return None
+        self._record_residues(np.array((t,)), row[None])
+        return self._sample_command.copy(), self._row_info(row)
+
+    def _warm_cascade_sample(self) -> None:
+        """:func:`laws.cascade_sample` called once on scratch arrays (nothing kept): a level vehicle
+        on a level plan, so no 0/0 even where the laws run interpreted."""
+        W = np.zeros(laws.W_SIZE)
+        W[laws.W_CHANNELS : laws.W_CHANNELS + 4] = (0, 3, 6, 10)  # f_B, Ω, ω, q stacked
+        W[laws.W_STAGE_DT] = 1.0
+        W[laws.W_X0 + 6] = W[laws.W_X1 + 6] = 1.0
+        measurement = np.zeros(14)
+        measurement[10] = 1.0
+        parameters = self.native.parameters.view(np.uint8)
+        self._cascade_sample(0.0, measurement, np.zeros(4), np.zeros(laws.ROW_SIZE), W, parameters)
 
     def _native_outputs(self, t: float, code: int, thrusts_nmpc: np.ndarray) -> tuple[np.ndarray, dict]:
         """(ω_c, info) of the compiled sample that returned ``code`` (OK or SATURATED, its outputs
@@ -274,6 +312,7 @@ class _IndiCascade:
         where the fused tick is off or a channel the tick reads is missing or of another size."""
         if self.native is None:
             return None
+        self._tick_channels = None
         sizes = {"accelerometer": 3, "gyro": 3, "rotor_speed": 4, "attitude": 4}
         if any(name not in channels or channels[name].stop - channels[name].start != n for name, n in sizes.items()):
             return None
@@ -281,6 +320,7 @@ class _IndiCascade:
         W[laws.W_NMPC_EVERY], W[laws.W_INDI_EVERY] = self._nmpc_every, self._indi_every
         for i, name in enumerate(self._SEGMENT_CHANNELS):
             W[laws.W_CHANNELS + i] = channels[name].start
+        self._tick_channels = channels
         return CompiledTick(
             fn=laws.cascade_tick,
             workspace=W,
@@ -342,7 +382,14 @@ class TightlyCoupledController(_IndiCascade):
 
     def __init__(self, params: QuadrotorParams = QuadrotorParams(), config: CascadeConfig = CascadeConfig()) -> None:
         super().__init__(params, config, TiltPrioritizedINDI(params, dt=config.indi_period, gains=config.gains))
-        self.tightener = ConstraintTightener(params, config.tightening)
+        window = config.tightening.window
+        # the residues' window in the fused tick's workspace, where the compiled sample pushes into it,
+        # if it holds every sample the window can span (one an INDI period)
+        self._window_in_tick = (
+            self.native is not None and math.ceil(window / config.indi_period) + 2 <= laws.WINDOW_CAPACITY
+        )
+        storage = self.native.window_storage(window) if self._window_in_tick else None
+        self.tightener = ConstraintTightener(params, config.tightening, storage=storage)
         self._sets_info: dict = {}  # the last sets' info (none before the first solve)
 
     def reset(self, *, t0: float, measurement: Measurement, reference) -> None:
@@ -388,7 +435,8 @@ class TightlyCoupledController(_IndiCascade):
     )
 
     def _record_residues(self, times: np.ndarray, rows: np.ndarray) -> None:
-        self.tightener.update_many(times, rows[:, laws.Y_TAU_RES : laws.Y_U_RES + 1])  # (τ_res, u_res) adjacent
+        if not self._window_in_tick:  # (else the compiled sample pushed them)
+            self.tightener.update_many(times, rows[:, laws.Y_TAU_RES : laws.Y_U_RES + 1])  # (τ_res, u_res) adjacent
 
     def _residue_info(self, t: float, tau_res: float, u_res: float, triggered: bool | None) -> dict:
         """Record the residues (41)-(42) of the sample at t; -> their info and the current sets'."""

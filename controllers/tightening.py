@@ -28,6 +28,7 @@ import itertools
 import logging
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -68,7 +69,8 @@ def window_push(ring, ends, state, times, values, window) -> int:
     """The samples at ``times`` (k,) [s], each of ``values`` (k, C) one per channel, in turn into
     the monotonic deques of C sliding windows on one time axis: channel c's deque in the ring
     buffer ``ring[c]`` (2, capacity) (row 0 the times, row 1 the values, decreasing from the
-    front) between ``ends[c]`` = [front, size] (int), ``state`` = [the latest time, why]. Samples
+    front) between ``ends[c]`` = [front, size] (whole numbers, int or float), ``state`` = [the
+    latest time, why, ...]. Samples
     with time in ``(t - window, t]`` are kept, t the latest: each front is its channel's maximum,
     kept in ``state[2 + c]`` too (0: an empty window).
     -> the number pushed: k, or the index of the first refused, why in ``state[1]``: NOT_FINITE
@@ -91,7 +93,7 @@ def window_push(ring, ends, state, times, values, window) -> int:
         # a 0.03 s window holds 3 samples, not 3 or 4 depending on how t - 0.03 rounds
         edge = t - window + _TIME_TOL * max(1.0, window)
         for c in range(channels):
-            value, front, size = values[i, c], ends[c, 0], ends[c, 1]
+            value, front, size = values[i, c], int(ends[c, 0]), int(ends[c, 1])
             while size > 0 and ring[c, 1, (front + size - 1) % capacity] <= value:
                 size -= 1
             if size == capacity:
@@ -109,6 +111,18 @@ def window_push(ring, ends, state, times, values, window) -> int:
     return times.shape[0]
 
 
+class WindowStorage(NamedTuple):
+    """Where a :class:`SlidingWindowMax` of C channels keeps its deques: ``ring`` (C, 2, capacity),
+    ``ends`` (C, 2) and ``state`` (2 + C,), as :func:`window_push` takes them. ``fixed``: arrays
+    given from outside (views of a compiled tick's workspace, which its compiled code pushes into
+    too), whose capacity cannot grow."""
+
+    ring: np.ndarray
+    ends: np.ndarray
+    state: np.ndarray
+    fixed: bool = False
+
+
 class SlidingWindowMax:
     """Supremum of the samples with time in ``(t - window, t]``, t the latest sample time, of each
     of ``channels`` signals sampled together.
@@ -118,7 +132,9 @@ class SlidingWindowMax:
     interpreted (the wing's controllers, which never import numba). Empty window -> 0.
     """
 
-    def __init__(self, *, window: float, channels: int = 1, compiled: bool = False) -> None:
+    def __init__(
+        self, *, window: float, channels: int = 1, compiled: bool = False, storage: WindowStorage | None = None
+    ) -> None:
         if not window > 0:
             raise TestbedError(f"SlidingWindowMax needs window > 0 s, got {window!r}")
         self.window = float(window)
@@ -128,10 +144,13 @@ class SlidingWindowMax:
             self._push = compiled_function(window_push)
         else:
             self._push = window_push
-        self._ring = np.zeros((channels, 2, 8))
-        self._ends = np.zeros((channels, 2), dtype=np.int64)
-        self._state = np.zeros(2 + channels)  # [the latest time, why a sample was refused, each channel's max]
-        self._state[0] = -np.inf
+        if storage is None:  # its own arrays, which grow as the deques need
+            storage = WindowStorage(np.zeros((channels, 2, 8)), np.zeros((channels, 2), dtype=np.int64),
+                                    np.zeros(2 + channels))  # fmt: skip
+        elif storage.ring.shape[0] != channels:
+            raise TestbedError(f"SlidingWindowMax of {channels} channels given storage of {storage.ring.shape[0]}")
+        self._ring, self._ends, self._state, self._fixed = storage
+        self.reset()
         self._one = (np.zeros(1), np.zeros((1, channels)))  # the time and values of a single push
         if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample:
             self.push_many(*self._one)
@@ -171,13 +190,18 @@ class SlidingWindowMax:
                 )
             if why == TIME_BACK:
                 raise TestbedError(f"SlidingWindowMax: time went back from {self._state[0]} to {times[done]} s")
+            if self._fixed:
+                raise TestbedError(
+                    f"SlidingWindowMax: its storage holds {self._ring.shape[2]} samples a channel, and the "
+                    f"{self.window} s window needs more at t = {times[done]} s; push samples further apart"
+                )
             self._grow()  # FULL: that sample again, into the larger rings
 
     def _grow(self) -> None:
         """The rings twice as large, each deque laid out from its start."""
         channels, _, capacity = self._ring.shape
         ring = np.zeros((channels, 2, 2 * capacity))
-        for c, (front, size) in enumerate(self._ends.tolist()):
+        for c, (front, size) in enumerate(self._ends.astype(np.int64).tolist()):
             ring[c, :, :size] = self._ring[c][:, (front + np.arange(size)) % capacity]
         self._ring = ring
         self._ends[:, 0] = 0
@@ -316,10 +340,14 @@ class ConstraintTightener:
     """Keeps the residue suprema over the sliding window and builds the tightened sets;
     counts how often the floors engage (``floor_stats``)."""
 
-    def __init__(self, params: QuadrotorParams, config: TighteningConfig = TighteningConfig()) -> None:
+    def __init__(
+        self, params: QuadrotorParams, config: TighteningConfig = TighteningConfig(), *,
+        storage: WindowStorage | None = None,
+    ) -> None:  # fmt: skip
+        """``storage``: where the residues' window (2 channels: τ_res, u_res) lives (None: its own arrays)."""
         self.params = params
         self.config = config
-        self._windows = SlidingWindowMax(window=config.window, channels=2, compiled=True)  # τ_res, u_res
+        self._windows = SlidingWindowMax(window=config.window, channels=2, compiled=True, storage=storage)
         # what every set's laws take besides the suprema (they are checked once, here)
         input_bounds(residue_sup=0.0, u_min=params.thrust_min, u_max=params.thrust_max, config=config)
         self._rate_arguments = _rate_law_arguments(config)

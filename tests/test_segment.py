@@ -82,6 +82,29 @@ def test_the_segment_flies_the_python_loops_bits(name, controller, overrides, du
     assert compiled.metrics["avg_position_error"] == python.metrics["avg_position_error"]
 
 
+@pytest.mark.parametrize("window", [0.03, 0.1], ids=["in the tick", "in Python"])
+def test_the_residues_window_in_the_tick_or_in_python_keeps_the_bits(window, monkeypatch):
+    """The tightly coupled cascade's residue window lives in the fused tick's workspace, where the
+    compiled samples (in the segment, and after an NMPC solve) push into it, when it holds every
+    sample it can span (0.03 s: 9 at 250 Hz); a longer one (0.1 s: 27) stays the Python object's
+    own, fed after each segment. Both fly the Python loop's bits."""
+    from controllers.cascade_config import CascadeConfig
+    from controllers.quadrotor_cascade import TightlyCoupledController
+    from controllers.tightening import TighteningConfig
+
+    scenario = get_scenario("race1")
+    config = CascadeConfig(tightening=TighteningConfig(window=window))
+    flown = [TightlyCoupledController(scenario.controller_params, config) for _ in range(2)]
+    in_tick = window == 0.03
+    assert flown[0]._window_in_tick is in_tick
+    window_state = flown[0].tightener._windows._state
+    assert np.shares_memory(window_state, flown[0].native.workspace) is in_tick
+    python, _ = _fly(scenario, flown[0], monkeypatch, compiled=False, duration=3.0)
+    compiled, steps = _fly(scenario, flown[1], monkeypatch, compiled=True, duration=3.0)
+    assert steps > 0 and _same_series(python, compiled) == []
+    assert flown[1].tightener._windows.maxima == flown[0].tightener._windows.maxima != [0.0, 0.0]
+
+
 def test_saturated_samples_are_the_python_calls_and_keep_the_bits(monkeypatch):
     """The force of the third case above drives the allocation onto its bounds: those samples leave
     the segment (its tick hands them back with the state as it was) and the flight keeps the bits."""

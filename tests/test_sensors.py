@@ -205,7 +205,7 @@ def test_tick_of_an_undelayed_suite_takes_odd_readings_and_names_a_missing_chann
 def test_stacked_channels_read_as_the_eager_measurements_dicts():
     """The compiled segment's lazy Measurement (StackedChannels) against the one the suite builds
     for the Python loop: the same keys in order, the same values, and views of the stacked reading."""
-    from testbed.harness.sensors import StackedChannels
+    from testbed.core import StackedChannels
 
     slices = {"gyro": slice(0, 3), "attitude": slice(3, 7), "rotor_speed": slice(7, 11)}
     stacked = np.arange(11.0)

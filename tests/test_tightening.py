@@ -106,6 +106,21 @@ def test_channels_on_one_time_axis_are_windows_of_their_own(compiled):
     assert pair.push(times[-1] + 0.001, 1e3, 1e3) == 1e3 and pair.maxima == [1e3, 1e3]
 
 
+def test_a_window_in_given_storage_says_when_it_is_full():
+    """Storage from outside (a compiled tick's workspace) cannot grow: a deque that needs more
+    samples than it holds is an error that says so, after the samples that fit."""
+    from controllers.tightening import WindowStorage
+
+    storage = WindowStorage(np.zeros((1, 2, 3)), np.zeros((1, 2)), np.zeros(3), fixed=True)
+    window = SlidingWindowMax(window=1.0, storage=storage)
+    for k, value in enumerate((5.0, 4.0, 3.0)):  # decreasing inside the window: all three kept
+        window.push(0.1 * k, value)
+    assert window.value == 5.0 and storage.state[2] == 5.0
+    with pytest.raises(TestbedError, match="holds 3 samples a channel"):
+        window.push(0.3, 2.0)
+    assert window.push(0.35, 9.0) == 9.0  # a larger value clears the deque: room again
+
+
 def test_sliding_window_at_250_hz_spans_eight_samples_and_resets():
     swm = SlidingWindowMax(window=0.03)
     swm.push(0.0, 10.0)

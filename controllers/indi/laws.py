@@ -22,8 +22,9 @@ import math
 
 import numpy as np
 
+from controllers.tightening import window_push
 from testbed.core.compiled_steps import TICK_EXIT, TICK_HELD, TICK_NEW
-from testbed.core.jit import compile_module
+from testbed.core.jit import compile_module, compiled_function
 from testbed.core.quadrotor_params import GRAVITY
 
 SINGULAR_TILT = 1e-9  # below this sqrt(q0² + q3²) the tilt is 180 deg and its axis is free
@@ -588,11 +589,15 @@ def indi_sample(P, S, X, Y, specific_force, rate, rotor_speed, quat, thrusts, pl
 # (testbed/core/compiled_steps.py). W, the workspace: [NMPC every, INDI every (calls), t_solved [s],
 # the plan's stage length [s], the offsets of f_B, Ω, ω, q in the measurement (4), u_0 (4) [N], the
 # plan's states x_0, x_1 (13 each), what the samples report of the current tightened sets (3: the
-# tightly coupled cascade's; unread by the other), then S, X and Y of the tick]. A segment's row: Y,
-# then those 3.
+# tightly coupled cascade's; unread by the other), the residues' window (the tightly coupled
+# cascade's, where W_WINDOW_ON is 1: its length [s], a time slot, then the state, ends and ring of
+# controllers.tightening.window_push over 2 channels, τ_res and u_res, of WINDOW_CAPACITY samples
+# each), then S, X and Y of the tick]. A segment's row: Y, then the sets' 3.
 W_NMPC_EVERY, W_INDI_EVERY, W_T_SOLVED, W_STAGE_DT, W_CHANNELS, W_U0, W_X0, W_X1 = 0, 1, 2, 3, 4, 8, 12, 25
 W_SETS = 38
-W_S = 41
+WINDOW_CAPACITY = 16  # samples a channel: 0.03 s at 250 Hz holds 8
+W_WINDOW_ON, W_WINDOW_LENGTH, W_WINDOW_TIME, W_WINDOW_STATE, W_WINDOW_ENDS, W_WINDOW_RING = 41, 42, 43, 44, 48, 52
+W_S = W_WINDOW_RING + 2 * 2 * WINDOW_CAPACITY
 W_X = W_S + S_SIZE
 W_Y = W_X + X_SIZE
 W_SIZE = W_Y + Y_SIZE
@@ -624,6 +629,15 @@ def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
         return TICK_EXIT
     if not indi_due:
         return TICK_HELD
+    return cascade_sample(t, measurement, command, row, W, B)
+
+
+def cascade_sample(t, measurement, command, row, W, B) -> int:
+    """The cascade's INDI sample at ``t`` [s] on the plan in W, as :func:`cascade_tick` runs it
+    (and the cascade's Python call after an NMPC solve, on the segment's stacked measurement):
+    TICK_NEW with ω_c in ``command`` and the row, its residues (41)-(42) pushed into the window
+    where W_WINDOW_ON; or TICK_EXIT (the saturated path, an invalid input, residues the window
+    refuses: the Python call does it, with S as it was)."""
     P = B.view(PARAMETERS)
     S, X, Y = W[W_S:W_X], W[W_X:W_Y], W[W_Y:W_SIZE]
     a, g, r, q = int(W[W_CHANNELS]), int(W[W_CHANNELS + 1]), int(W[W_CHANNELS + 2]), int(W[W_CHANNELS + 3])
@@ -636,6 +650,16 @@ def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
     if code != TICK_OK:
         S[:] = before
         return TICK_EXIT
+    if W[W_WINDOW_ON] != 0.0:
+        W[W_WINDOW_TIME] = t
+        pushed = window_push(
+            W[W_WINDOW_RING:W_S].reshape((2, 2, WINDOW_CAPACITY)), W[W_WINDOW_ENDS:W_WINDOW_RING].reshape((2, 2)),
+            W[W_WINDOW_STATE:W_WINDOW_ENDS], W[W_WINDOW_TIME : W_WINDOW_TIME + 1],
+            Y[Y_TAU_RES : Y_U_RES + 1].reshape((1, 2)), W[W_WINDOW_LENGTH],
+        )  # fmt: skip
+        if pushed != 1:
+            S[:] = before
+            return TICK_EXIT
     for i in range(4):
         command[i] = Y[Y_OMEGA + i]
     for i in range(Y_SIZE):
@@ -648,3 +672,6 @@ def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
 # numba compiles every function above in place (lazily, at its first call): the names then hold
 # the compiled laws, which call one another compiled; without numba they stay as written.
 compile_module(globals())
+# the residues' window law, written where the wing (which never imports numba) runs it interpreted:
+# compiled here for cascade_sample (a name it reads when it is compiled, at its first call)
+window_push = compiled_function(window_push)

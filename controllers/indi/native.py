@@ -21,6 +21,7 @@ import numpy as np
 from controllers.allocation import AllocationConfig
 from controllers.indi import laws
 from controllers.indi.attitude import TiltPrioritizedGains
+from controllers.tightening import WindowStorage
 from testbed.core import cbuild, jit
 from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
 
@@ -121,6 +122,18 @@ class NativeTick:
         three, four = np.zeros(3), np.zeros(4)
         self._sample(parameters, np.zeros(S_SIZE), scratch, np.zeros(Y_SIZE), three, three, four, level[6:10], four,
                      level, level, 0.5)  # fmt: skip
+
+    def window_storage(self, window: float) -> WindowStorage:
+        """The residues' window (2 channels, ``laws.WINDOW_CAPACITY`` samples each) in the workspace,
+        which the compiled sample pushes into from now on (laws.cascade_sample); ``window`` [s]."""
+        W = self.workspace
+        W[laws.W_WINDOW_ON], W[laws.W_WINDOW_LENGTH] = 1.0, window
+        return WindowStorage(
+            W[laws.W_WINDOW_RING : laws.W_S].reshape(2, 2, laws.WINDOW_CAPACITY),
+            W[laws.W_WINDOW_ENDS : laws.W_WINDOW_RING].reshape(2, 2),
+            W[laws.W_WINDOW_STATE : laws.W_WINDOW_ENDS],
+            fixed=True,
+        )
 
     @classmethod
     def build(cls, params: QuadrotorParams, **kwargs) -> NativeTick | None:

@@ -15,6 +15,7 @@ from testbed.core.types import (
     Measurement,
     ReferencePoint,
     SimulationEnded,
+    StackedChannels,
     TestbedError,
     VehicleKind,
 )
@@ -28,6 +29,7 @@ __all__ = [
     "Plant",
     "Reference",
     "ReferencePoint",
+    "StackedChannels",
     "Scenario",
     "SimulationEnded",
     "TestbedError",

@@ -90,6 +90,27 @@ class Measurement:
         return self.raw[channel]
 
 
+class StackedChannels(Mapping):
+    """The channels of one stacked reading (n,) as a Mapping, name -> the view ``stacked[slices[name]]``,
+    made at each read: a :class:`Measurement`'s ``raw`` or ``filtered`` where the loop's compiled
+    segment made it (the controller's call reads a few channels; the segment logs them stacked).
+    ``stacked`` and ``slices`` are the reading and its layout."""
+
+    __slots__ = ("stacked", "slices")
+
+    def __init__(self, stacked: np.ndarray, slices: Mapping[str, slice]) -> None:
+        self.stacked, self.slices = stacked, slices
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.stacked[self.slices[name]]
+
+    def __iter__(self):
+        return iter(self.slices)
+
+    def __len__(self) -> int:
+        return len(self.slices)
+
+
 def _zeros3() -> np.ndarray:
     return np.zeros(3)
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from testbed.core import Command, Measurement
+from testbed.core import Command, Measurement, StackedChannels
 from testbed.core.compiled_steps import (
     STAGE_LOG,
     STAGE_SENSE,
@@ -113,9 +113,10 @@ class Segment:
     loop from each step after a Python one (module docstring)."""
 
     def __init__(
-        self, plant: CompiledPlantSteps, suite, tick: CompiledTick, n_steps: int, *,
+        self, plant: CompiledPlantSteps, suite, tick: CompiledTick, channels: dict[str, slice], n_steps: int, *,
         ctrl_steps: int, check_steps: int, limit: float | None, checked: np.ndarray | None,
     ) -> None:  # fmt: skip
+        """``channels``: the stacked measurement's layout the tick was given (name -> slice)."""
         self._run, addresses = _compiled()
         lib = _libmujoco()
         self._functions = np.array(
@@ -123,7 +124,7 @@ class Segment:
             dtype=np.uint64,
         )  # [the tick's C and numba addresses, mj_step, mj_forward, the filter's step (0: none)]
         self._plant, self._tick = plant, tick
-        self._slices = dict(suite._slices)
+        self._slices = channels
         self._suite = suite
         reads = [plant.reading_gather[name] for name in self._slices]
         self._read = (np.concatenate([s for s, _ in reads]), np.concatenate([i for _, i in reads]))
@@ -182,13 +183,14 @@ class Segment:
         steps = offer()
         if steps is None or any(name not in steps.reading_gather for name in suite.channel_names):
             return None
-        tick = ask(dict(suite._slices))
+        channels = dict(suite._slices)  # one layout: the tick's, and its measurements' (StackedChannels)
+        tick = ask(channels)
         if tick is None:
             return None
         from testbed.core import cbuild, jit
 
         cbuild.record("loop_segment", jit.path())
-        return cls(steps, suite, tick, n_steps, ctrl_steps=ctrl_steps, check_steps=check_steps, limit=limit,
+        return cls(steps, suite, tick, channels, n_steps, ctrl_steps=ctrl_steps, check_steps=check_steps, limit=limit,
                    checked=checked)  # fmt: skip
 
     def run(
@@ -254,10 +256,11 @@ class Segment:
         return self._tick.info_columns(self._rows[rows])
 
     def _last_measurement(self, t: float, raw: np.ndarray, filtered: np.ndarray) -> Measurement:
-        """The Measurement the controller's Python call gets: the suite's, the channels as views of the rows."""
-        self._measurement = self._suite._stacked_measurement(
-            t, raw, None if self._filter is None else filtered, lazy=True
-        )
+        """The Measurement the controller's Python call gets: its channels views of the rows, made when
+        read (:class:`testbed.core.StackedChannels`, on the channel layout the tick was given)."""
+        raw_channels = StackedChannels(raw, self._slices)
+        filtered_channels = raw_channels if self._filter is None else StackedChannels(filtered, self._slices)
+        self._measurement = Measurement(t, raw_channels, filtered_channels)
         return self._measurement
 
     def check_plant(self) -> None:

@@ -40,25 +40,6 @@ class ChannelSpec:
     bias: float | tuple[float, ...] = 0.0  # constant bias per component
 
 
-class StackedChannels(Mapping):
-    """The channels of one stacked reading (n,) as a Mapping, name -> the view ``stacked[slices[name]]``,
-    made at each read."""
-
-    __slots__ = ("_stacked", "_slices")
-
-    def __init__(self, stacked: np.ndarray, slices: Mapping[str, slice]) -> None:
-        self._stacked, self._slices = stacked, slices
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self._stacked[self._slices[name]]
-
-    def __iter__(self):
-        return iter(self._slices)
-
-    def __len__(self) -> int:
-        return len(self._slices)
-
-
 @dataclass(frozen=True)
 class SensorSuiteConfig:
     """Channels plus the shared measurement rate and low-pass filter."""
@@ -231,18 +212,9 @@ class SensorSuite:
         filtered = None if self._filter is None else self._filter(stacked)
         return self._stacked_measurement(step * self.physics_dt, stacked, filtered)
 
-    def _stacked_measurement(
-        self, time: float, raw: np.ndarray, filtered: np.ndarray | None, *, lazy: bool = False
-    ) -> Measurement:
+    def _stacked_measurement(self, time: float, raw: np.ndarray, filtered: np.ndarray | None) -> Measurement:
         """The Measurement at ``time`` [s] of the stacked raw and filtered readings (n,) (filtered
-        None: no filter, the raw ones): each channel a view of them (``lazy``: made when read,
-        :class:`StackedChannels`, for the loop's compiled segment, whose controller call reads a
-        few channels and which logs the readings stacked)."""
-        if lazy:
-            raw_channels = StackedChannels(raw, self._slices)
-            return Measurement(
-                time, raw_channels, raw_channels if filtered is None else StackedChannels(filtered, self._slices)
-            )
+        None: no filter, the raw ones): each channel a view of them."""
         names, slices = self._names, self._slice_list
         raw_channels = dict(zip(names, map(raw.__getitem__, slices)))
         if filtered is None:
