@@ -109,7 +109,7 @@ def test_channels_on_one_time_axis_are_windows_of_their_own(compiled):
 def test_a_window_in_given_storage_says_when_it_is_full():
     """Storage from outside (a compiled tick's workspace) cannot grow: a deque that needs more
     samples than it holds is an error that says so, after the samples that fit."""
-    from controllers.tightening import WindowStorage
+    from controllers.sliding_window import WindowStorage
 
     storage = WindowStorage(np.zeros((1, 2, 3)), np.zeros((1, 2)), np.zeros(3), fixed=True)
     window = SlidingWindowMax(window=1.0, storage=storage)

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from controllers.tightening import window_push
+from controllers.sliding_window import window_push
 from testbed.core.compiled_steps import TICK_EXIT, TICK_HELD, TICK_NEW
 from testbed.core.jit import compile_module, compiled_function
 from testbed.core.quadrotor_params import GRAVITY
@@ -591,7 +591,7 @@ def indi_sample(P, S, X, Y, specific_force, rate, rotor_speed, quat, thrusts, pl
 # plan's states x_0, x_1 (13 each), what the samples report of the current tightened sets (3: the
 # tightly coupled cascade's; unread by the other), the residues' window (the tightly coupled
 # cascade's, where W_WINDOW_ON is 1: its length [s], a time slot, then the state, ends and ring of
-# controllers.tightening.window_push over 2 channels, τ_res and u_res, of WINDOW_CAPACITY samples
+# controllers.sliding_window.window_push over 2 channels, τ_res and u_res, of WINDOW_CAPACITY samples
 # each), then S, X and Y of the tick]. A segment's row: Y, then the sets' 3.
 W_NMPC_EVERY, W_INDI_EVERY, W_T_SOLVED, W_STAGE_DT, W_CHANNELS, W_U0, W_X0, W_X1 = 0, 1, 2, 3, 4, 8, 12, 25
 W_SETS = 38

@@ -21,7 +21,7 @@ import numpy as np
 from controllers.allocation import AllocationConfig
 from controllers.indi import laws
 from controllers.indi.attitude import TiltPrioritizedGains
-from controllers.tightening import WindowStorage
+from controllers.sliding_window import WindowStorage
 from testbed.core import cbuild, jit
 from testbed.core.quadrotor_params import ROTOR_SPIN_SIGNS, QuadrotorParams
 
