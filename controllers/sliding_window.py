@@ -110,10 +110,8 @@ class SlidingWindowMax:
         self._ring, self._ends, self._state, self._fixed = storage
         self.reset()
         self._one = (np.zeros(1), np.zeros((1, channels)))  # the time and values of a single push
-        if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample:
+        if compiled:  # compiled, or loaded from numba's cache, now rather than at the first sample
             self.push_many(*self._one)
-            rows = np.zeros((2, channels + 2))  # and for values in columns of a table (the compiled segment's rows)
-            self.push_many(np.zeros(2), rows[:, 1 : 1 + channels])
             self.reset()
 
     def reset(self) -> None:
@@ -133,9 +131,9 @@ class SlidingWindowMax:
 
     def push_many(self, times: np.ndarray, values: np.ndarray) -> None:
         """:meth:`push` of each sample in turn: times (k,) [s], values (k, channels) (or (k,) for
-        one channel), float64 arrays."""
-        if values.ndim == 1:
-            values = values.reshape(-1, 1)
+        one channel), float64 arrays (made contiguous: the law is compiled for one layout)."""
+        times = np.ascontiguousarray(times)
+        values = np.ascontiguousarray(values.reshape(-1, 1) if values.ndim == 1 else values)
         done, n = 0, times.shape[0]
         while True:
             done += self._push(self._ring, self._ends, self._state, times[done:], values[done:], self.window)

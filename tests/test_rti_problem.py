@@ -55,19 +55,34 @@ def _same(a, b, what: str) -> None:
     assert a.max_rate_slack == b.max_rate_slack, what
 
 
-def test_warm_solves_give_the_general_paths_bits(pair, monkeypatch):
+def test_solves_give_the_general_paths_bits(pair, monkeypatch):
+    """The cold start (its guess given) and the warm solves (a whole stage's gather, a fraction's
+    shift) against NMPCSolverBase.solve on a solver of their own."""
     fast, general = pair
-    (x0, x_ref, u_ref, kwargs), *problems = _problems(24)
-    _same(fast.solve(x0, x_ref, u_ref, **kwargs), general.solve(x0, x_ref, u_ref, **kwargs), "the cold start")
-    monkeypatch.setattr(fast, "_solve", lambda *a: pytest.fail("a warm solve of usual inputs took the general path"))
+    monkeypatch.setattr(fast, "_solve", lambda *a: pytest.fail("a solve of usual inputs took the general path"))
     iterated = []
     inner = fast._iterate
     monkeypatch.setattr(fast, "_iterate", lambda: iterated.append(1) or inner())
-    for i, (x0, x_ref, u_ref, kwargs) in enumerate(problems, 1):
+    problems = list(_problems(24))
+    for i, (x0, x_ref, u_ref, kwargs) in enumerate(problems):
         a = fast.solve(x0, x_ref, u_ref, **kwargs)
         _same(a, NMPCSolverBase.solve(general, x0, x_ref, u_ref, **kwargs), f"solve {i}")
         np.testing.assert_array_equal(fast._w, general._w)
     assert len(iterated) == len(problems)
+
+
+def test_a_failed_cold_start_hovers_as_the_general_path_does(pair, monkeypatch):
+    fast, general = pair
+    (x0, x_ref, u_ref, kwargs), *_ = _problems(1)
+    failed = (np.zeros(fast.layout.nw), 1, False, "QP not solved")
+    for solver in pair:  # every QP fails
+        monkeypatch.setattr(solver, "_iterate", lambda: failed)
+    a = fast.solve(x0, x_ref, u_ref, **kwargs)
+    b = NMPCSolverBase.solve(general, x0, x_ref, u_ref, **kwargs)
+    assert a.status == b.status == "fallback_hover"
+    np.testing.assert_array_equal(a.u_plan, b.u_plan)
+    a, b = fast.solve(x0, x_ref, u_ref, **kwargs), NMPCSolverBase.solve(general, x0, x_ref, u_ref, **kwargs)
+    assert a.status == b.status == "fallback_hover"  # still no plan to shift
 
 
 def test_bad_inputs_of_a_warm_solve_are_named_and_a_bad_state_falls_back_as_before(pair):

@@ -103,9 +103,12 @@ class PlanShift:
         self._shifted = shift_law.shifted
         # (source indices and weights) per shift: a loop's elapsed times take a dozen float values
         self._weights: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-        # compiled, or loaded from numba's cache (~0.04 s a process), now rather than in the loop's
-        # second solve: on a plan of unit quaternions (so no 0/0 where the law runs interpreted)
-        plan = np.zeros(nw)
+
+    def warm(self) -> None:
+        """Compile the shift, or load it from numba's cache (~0.04 s a process), now rather than in
+        a loop's second solve: on a plan of unit quaternions (so no 0/0 where the law runs
+        interpreted)."""
+        plan = np.zeros(self._stage.shape[0])
         plan[self._quat[:, 0]] = 1.0
         self(plan, 0.5)
 
@@ -219,9 +222,15 @@ class NMPCSolverBase(WarmStartSolver):
         from controllers.nmpc import input_checks  # here: the wing's solvers import this module, not numba
 
         self._inputs_valid = input_checks.references_and_bounds_valid
-        # compiled, or loaded from numba's cache, now rather than in the loop's first solve (bounds
-        # of one row, as (4,) ones become, are the same compiled signature: 2-D C arrays)
+
+    def _warm_general_path(self) -> None:
+        """Compile the general path's laws (the input check, the shift), or load them from numba's
+        cache, now rather than in the loop's first solves: for a solver that takes that path at
+        every solve (bounds of one row, as (4,) ones become, are the same compiled signature: 2-D C
+        arrays)."""
+        n = self.steps
         self._inputs_valid(np.zeros((n + 1, NX)), self._u_lo, self._rate, self._u_lo, self._u_hi)
+        self._shift.warm()
 
     def solve(
         self,
@@ -244,9 +253,7 @@ class NMPCSolverBase(WarmStartSolver):
         shifted = None if self._w is None else self._shifted(stages)
         if not finite(x0):
             return self._fallback("invalid_state", shifted, x0, u_lo, u_hi, start, "x0 is not finite")
-        guess = shifted
-        if guess is None:
-            guess = self.layout.pack(np.tile(x0, (self.steps + 1, 1)), np.clip(u_ref, u_lo, u_hi), np.zeros(self.steps))
+        guess = self._cold_guess(x0, u_ref, u_lo, u_hi) if shifted is None else shifted
         w, iterations, ok, detail = self._attempt(guess, x0, x_ref, u_ref, u_lo, u_hi, rate)
         if not ok or not finite(w):
             return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start, detail or "non-finite solution")
@@ -286,6 +293,10 @@ class NMPCSolverBase(WarmStartSolver):
         """From the initial guess w (nw) -> (w, iterations, converged, detail). May raise."""
 
     # --- helpers ---------------------------------------------------------------------------
+    def _cold_guess(self, x0: np.ndarray, u_ref: np.ndarray, u_lo: np.ndarray, u_hi: np.ndarray) -> np.ndarray:
+        """A cold start's guess (nw,): x0 at every stage, u_ref clipped into the bounds, no slack."""
+        return self.layout.pack(np.tile(x0, (self.steps + 1, 1)), np.clip(u_ref, u_lo, u_hi), np.zeros(self.steps))
+
     def _shifted(self, stages: float = 1.0) -> np.ndarray:
         return self._shift(self._w, stages)
 

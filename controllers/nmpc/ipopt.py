@@ -90,6 +90,7 @@ class IpoptNMPC(NMPCSolverBase):
 
     def __init__(self, params: QuadrotorParams, config: NMPCConfig = NMPCConfig()) -> None:
         super().__init__(params, config)
+        self._warm_general_path()
         self._ipopt = WarmStartedIpopt(
             "nmpc_ipopt",
             build_ocp(params, config),

@@ -334,11 +334,13 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
             h_nnz, a_nnz = h_sp.nnz(), a_sp.nnz()
         self._robust_available = hpipm
         self._resolvers: dict[str, tuple] = {}  # HPIPM mode -> bound step function, built on first use
+        if self._ocp is None:  # casadi's conic layer: every solve takes the general path
+            self._warm_general_path()
         if self._ocp is not None:  # the warm solves' problem in one compiled pass (rti_problem)
             from controllers.nmpc import rti_problem  # here: the wing's solvers import this module, not numba
 
             self._prepared = rti_problem.prepared
-            self._guess_modes = (rti_problem.GUESS_GATHER, rti_problem.GUESS_SHIFT)  # whole stage, fraction
+            self._guess_modes = (rti_problem.GUESS_GIVEN, rti_problem.GUESS_GATHER, rti_problem.GUESS_SHIFT)
             self._problem_prepared = rti_problem.PREPARED
             self._guess = np.zeros(self.layout.nw)  # the warm start of the solve in progress
             # compiled, or loaded from numba's cache, now rather than in the loop's first warm solve: on
@@ -369,27 +371,30 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
         u_bounds: tuple[np.ndarray, np.ndarray] | None = None,
         elapsed: float | None = None,
     ) -> NMPCSolution:
-        """:meth:`controllers.nmpc.base.NMPCSolverBase.solve`. On HPIPM's OCP interface, a warm
-        solve of float64 inputs of the usual shapes writes its problem in one compiled pass
-        (:func:`controllers.nmpc.rti_problem.prepared`: the same checks, warm start and stage
-        parameters, so the same bits); anything else (a cold start, other inputs, a bad value, a
-        state that is not finite) takes the general path, which names the fault or falls back."""
+        """:meth:`controllers.nmpc.base.NMPCSolverBase.solve`. On HPIPM's OCP interface, a solve of
+        float64 inputs of the usual shapes writes its problem in one compiled pass
+        (:func:`controllers.nmpc.rti_problem.prepared`: the same checks, guess and stage
+        parameters, so the same bits); anything else (other inputs, a bad value, a state that is
+        not finite) takes the general path, which names the fault or falls back."""
         start = time.perf_counter()
         ocp = self._ocp
-        arrays = None if ocp is None or self._w is None else self._usual_arrays(x0, x_ref, u_ref, rate_bound, u_bounds)
+        arrays = None if ocp is None else self._usual_arrays(x0, x_ref, u_ref, rate_bound, u_bounds)
         if arrays is not None:
             x0, x_ref, u_ref, rate, u_lo, u_hi = arrays
-            stages = 1.0 if elapsed is None else float(elapsed) / self.config.dt
+            stages = 1.0 if elapsed is None or self._w is None else float(elapsed) / self.config.dt
+            cold = self._w is None
+            plan = self._cold_guess(x0, u_ref, u_lo, u_hi) if cold else self._w
             code = self._prepared(
                 x0, x_ref, u_ref, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU), rate,
-                self._guess_modes[stages != 1.0], self._w, *self._shift.weights(stages), self._shift.quaternions,
-                self._guess, ocp.w, ocp.x0, ocp.p, ocp.p_terminal,
+                self._guess_modes[0 if cold else 1 + (stages != 1.0)], plan, *self._shift.weights(stages),
+                self._shift.quaternions, self._guess, ocp.w, ocp.x0, ocp.p, ocp.p_terminal,
             )  # fmt: skip
             if code == self._problem_prepared:
                 self._retries = RetryStats()
                 w, iterations, ok, detail = self._attempt(self._guess, solve=self._iterate)
-                if not ok:
-                    return self._fallback("solver_failure", self._guess.copy(), x0, u_lo, u_hi, start, detail)
+                if not ok:  # (a cold start has no plan to fall back on: hover, as the general path)
+                    shifted = None if cold else self._guess.copy()
+                    return self._fallback("solver_failure", shifted, x0, u_lo, u_hi, start, detail)
                 return self._solution(w, iterations, detail, start)
         return super().solve(x0, x_ref, u_ref, rate_bound=rate_bound, u_bounds=u_bounds, elapsed=elapsed)
 

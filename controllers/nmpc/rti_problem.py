@@ -14,8 +14,9 @@ from controllers.nmpc.input_checks import references_and_bounds_valid
 from controllers.nmpc.shift_law import gather_into, shift_into
 from testbed.core.jit import compile_module
 
-# how the warm start is made from the last plan (PlanShift.weights)
-GUESS_GATHER, GUESS_SHIFT = 1, 2
+# how the solve's guess is made from the plan given (PlanShift.weights): itself (a cold start's), a
+# whole stage later, a fraction of a stage later
+GUESS_GIVEN, GUESS_GATHER, GUESS_SHIFT = 0, 1, 2
 # what prepared() found
 PREPARED, INPUTS_INVALID, STATE_NOT_FINITE = 0, 1, 2
 
@@ -24,9 +25,10 @@ def prepared(
     x0, x_ref, u_ref, u_lo, u_hi, rate, mode, w_last, src0, g, src1, f, quat, guess, w, x0_in, p, p_terminal
 ) -> int:
     """The solve of x0 (13), x_ref (N+1, 13), u_ref (N, 4) [N], u_lo, u_hi (rows 1 or N, 4) [N] and
-    the rate bound (N,) [rad/s] from the warm start of the last plan ``w_last`` (nw,) (``mode``
-    GUESS_GATHER: ``w_last[src0]``; GUESS_SHIFT: :func:`controllers.nmpc.shift_law.shift_into` by
-    the weights ``src0, g, src1, f``, the quaternions at ``quat``) into the OCP's arrays: the
+    the rate bound (N,) [rad/s] from the guess made of the plan ``w_last`` (nw,) (``mode``
+    GUESS_GIVEN: itself; GUESS_GATHER: ``w_last[src0]``; GUESS_SHIFT:
+    :func:`controllers.nmpc.shift_law.shift_into` by the weights ``src0, g, src1, f``, the
+    quaternions at ``quat``) into the OCP's arrays: the
     guess into ``guess`` and ``w`` (nw,), x0 into ``x0_in``, each stage's row [x_ref_k, u_ref_k,
     u_lo_k, u_hi_k, rate_k] into ``p`` (N, 26) and x_ref_N into ``p_terminal`` (13,).
     -> PREPARED; INPUTS_INVALID (the references or bounds fail
@@ -34,7 +36,10 @@ def prepared(
     STATE_NOT_FINITE (x0 is not finite: only ``guess`` written)."""
     if not references_and_bounds_valid(x_ref, u_ref, rate, u_lo, u_hi):
         return INPUTS_INVALID
-    if mode == GUESS_GATHER:
+    if mode == GUESS_GIVEN:
+        for i in range(guess.shape[0]):
+            guess[i] = w_last[i]
+    elif mode == GUESS_GATHER:
         gather_into(guess, w_last, src0)
     else:
         shift_into(guess, w_last, src0, g, src1, f, quat)
