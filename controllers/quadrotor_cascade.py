@@ -37,7 +37,7 @@ from controllers.indi import (
 )
 from controllers.nmpc_stage import NmpcStage, _signals_from
 from controllers.tightening import ConstraintTightener, input_residue, torque_residue
-from testbed.core import Command, Measurement, StackedChannels
+from testbed.core import Command, Measurement
 from testbed.core.compiled_steps import TICK_NEW, CompiledTick
 from testbed.core.quadrotor_params import QuadrotorParams
 
@@ -121,8 +121,7 @@ class _IndiCascade:
             else None
         )
         self._tilt_prioritised = isinstance(inner, TiltPrioritizedINDI)  # the tick reports its trigger
-        # the compiled segment's channel layout (compiled_tick), and the sample's outputs at a Python call on it
-        self._tick_channels: Mapping[str, slice] | None = None
+        # the compiled sample's outputs at a Python call (_compiled_sample)
         self._sample_command, self._sample_row = np.zeros(4), np.zeros(laws.ROW_SIZE)
         self._cascade_sample = laws.cascade_sample
         if self.native is not None:  # compiled, or loaded from numba's cache, now rather than in the loop
@@ -184,16 +183,15 @@ class _IndiCascade:
         return alloc.omega, info
 
     def _indi_sample(self, t: float, measurement: Measurement) -> tuple[np.ndarray, dict] | None:
-        """The INDI sample at time t with the NMPC plan's setpoint, in one compiled call
-        (:meth:`controllers.indi.native.NativeTick.sample`); None where the API path must run it
-        (an invalid input: it raises or holds as it always did). The flights' path; the same
-        sample as :meth:`_indi_native` given ``self.nmpc.setpoint(t)``. On a measurement the
-        compiled segment made, the segment's own sample (:meth:`_segment_sample`) where it can."""
+        """The INDI sample at time t with the NMPC plan's setpoint in one compiled call: the compiled
+        segment's own (:meth:`_compiled_sample`), or where that hands it back (the saturated path,
+        an invalid input) :meth:`controllers.indi.native.NativeTick.sample`; None where the API
+        path must run it (an invalid input: it raises or holds as it always did). The flights'
+        path; the same sample as :meth:`_indi_native` given ``self.nmpc.setpoint(t)``."""
         f = measurement.filtered
-        if type(f) is StackedChannels and f.slices is self._tick_channels:
-            sample = self._segment_sample(t, f.stacked)
-            if sample is not None:
-                return sample
+        sample = self._compiled_sample(t, f)
+        if sample is not None:
+            return sample
         thrusts, x0, x1, s = self.nmpc.plan_point(t)
         code = self.native.sample(f["accelerometer"], f["gyro"], f["rotor_speed"], f["attitude"], thrusts, x0, x1, s)
         return None if code == native.INVALID else self._native_outputs(t, code, thrusts)
@@ -220,16 +218,17 @@ class _IndiCascade:
             self.native.outputs[native.Y["saturated"]] = self._saturated(self.native.outputs[native.Y["omega"]])
         return self._native_outputs(t, code, setpoint.thrusts)
 
-    def _segment_sample(self, t: float, filtered: np.ndarray) -> tuple[np.ndarray, dict] | None:
-        """The sample at t on the stacked filtered measurement (n,) as the compiled segment takes it
+    def _compiled_sample(self, t: float, filtered: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict] | None:
+        """The sample at t on the filtered channels as the compiled segment takes it
         (:func:`laws.cascade_sample` on the current plan: its residues pushed into the window where
         it is in the workspace) -> (ω_c, its row's info); None where the Python path must run it
         (the saturated path, an invalid input: the tick's state as it was)."""
         self.nmpc.write_plan(self.native.workspace)
         row = self._sample_row
         code = self._cascade_sample(
-            t, filtered, self._sample_command, row, self.native.workspace, self.native.parameters.view(np.uint8)
-        )
+            t, filtered["accelerometer"], filtered["gyro"], filtered["rotor_speed"], filtered["attitude"],
+            self._sample_command, row, self.native.workspace, self.native.parameters.view(np.uint8),
+        )  # fmt: skip
         if code != TICK_NEW:
             return None
         self._record_residues(np.array((t,)), row[None])
@@ -239,13 +238,11 @@ class _IndiCascade:
         """:func:`laws.cascade_sample` called once on scratch arrays (nothing kept): a level vehicle
         on a level plan, so no 0/0 even where the laws run interpreted."""
         W = np.zeros(laws.W_SIZE)
-        W[laws.W_CHANNELS : laws.W_CHANNELS + 4] = (0, 3, 6, 10)  # f_B, Ω, ω, q stacked
         W[laws.W_STAGE_DT] = 1.0
         W[laws.W_X0 + 6] = W[laws.W_X1 + 6] = 1.0
-        measurement = np.zeros(14)
-        measurement[10] = 1.0
+        three, level = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
         parameters = self.native.parameters.view(np.uint8)
-        self._cascade_sample(0.0, measurement, np.zeros(4), np.zeros(laws.ROW_SIZE), W, parameters)
+        self._cascade_sample(0.0, three, three, np.zeros(4), level, np.zeros(4), np.zeros(laws.ROW_SIZE), W, parameters)
 
     def _native_outputs(self, t: float, code: int, thrusts_nmpc: np.ndarray) -> tuple[np.ndarray, dict]:
         """(ω_c, info) of the compiled sample that returned ``code`` (OK or SATURATED, its outputs
@@ -312,7 +309,6 @@ class _IndiCascade:
         where the fused tick is off or a channel the tick reads is missing or of another size."""
         if self.native is None:
             return None
-        self._tick_channels = None
         sizes = {"accelerometer": 3, "gyro": 3, "rotor_speed": 4, "attitude": 4}
         if any(name not in channels or channels[name].stop - channels[name].start != n for name, n in sizes.items()):
             return None
@@ -320,7 +316,6 @@ class _IndiCascade:
         W[laws.W_NMPC_EVERY], W[laws.W_INDI_EVERY] = self._nmpc_every, self._indi_every
         for i, name in enumerate(self._SEGMENT_CHANNELS):
             W[laws.W_CHANNELS + i] = channels[name].start
-        self._tick_channels = channels
         return CompiledTick(
             fn=laws.cascade_tick,
             workspace=W,

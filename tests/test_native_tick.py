@@ -200,6 +200,7 @@ def test_the_fused_sample_equals_the_tick_on_the_plans_setpoint(cls):
         t = s * ctrl.nmpc._dt
         if hasattr(ctrl, "tightener"):
             ctrl.tightener.reset()  # each case starts at t in [0, one stage]
+            ctrl._nmpc_bounds()  # the sets the samples report, as a flight's first solve leaves them
         f = measurement.filtered
         ctrl.native.seed(
             rotor_speed=f["rotor_speed"] + rng.normal(0, 50, 4),

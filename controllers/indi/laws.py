@@ -629,23 +629,26 @@ def cascade_tick(tick, t, measurement, command, row, W, B) -> int:
         return TICK_EXIT
     if not indi_due:
         return TICK_HELD
-    return cascade_sample(t, measurement, command, row, W, B)
+    a, g, r, q = int(W[W_CHANNELS]), int(W[W_CHANNELS + 1]), int(W[W_CHANNELS + 2]), int(W[W_CHANNELS + 3])
+    return cascade_sample(
+        t, measurement[a : a + 3], measurement[g : g + 3], measurement[r : r + 4], measurement[q : q + 4],
+        command, row, W, B,
+    )  # fmt: skip
 
 
-def cascade_sample(t, measurement, command, row, W, B) -> int:
-    """The cascade's INDI sample at ``t`` [s] on the plan in W, as :func:`cascade_tick` runs it
-    (and the cascade's Python call after an NMPC solve, on the segment's stacked measurement):
+def cascade_sample(t, specific_force, rate, rotor_speed, quat, command, row, W, B) -> int:
+    """The cascade's INDI sample at ``t`` [s] on the filtered f_B, Ω_f (3,), ω_f, q_f (4,) and the
+    plan in W, as :func:`cascade_tick` runs it (and the cascade's Python calls):
     TICK_NEW with ω_c in ``command`` and the row, its residues (41)-(42) pushed into the window
     where W_WINDOW_ON; or TICK_EXIT (the saturated path, an invalid input, residues the window
     refuses: the Python call does it, with S as it was)."""
     P = B.view(PARAMETERS)
     S, X, Y = W[W_S:W_X], W[W_X:W_Y], W[W_Y:W_SIZE]
-    a, g, r, q = int(W[W_CHANNELS]), int(W[W_CHANNELS + 1]), int(W[W_CHANNELS + 2]), int(W[W_CHANNELS + 3])
     before = S.copy()
     s = plan_fraction(t, W[W_T_SOLVED], W[W_STAGE_DT])
     code = indi_sample(
-        P, S, X, Y, measurement[a : a + 3], measurement[g : g + 3], measurement[r : r + 4], measurement[q : q + 4],
-        W[W_U0 : W_U0 + 4], W[W_X0 : W_X0 + 13], W[W_X1 : W_X1 + 13], s,
+        P, S, X, Y, specific_force, rate, rotor_speed, quat, W[W_U0 : W_U0 + 4], W[W_X0 : W_X0 + 13],
+        W[W_X1 : W_X1 + 13], s,
     )  # fmt: skip
     if code != TICK_OK:
         S[:] = before

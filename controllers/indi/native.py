@@ -111,17 +111,8 @@ class NativeTick:
         self.inputs = self.workspace[laws.W_X : laws.W_Y]
         self.outputs = self.workspace[laws.W_Y : laws.W_SIZE]
         self.step_code = OK  # the last step's return code
-        # compile, or load from numba's cache, now rather than in the loop's first sample
-        # (0.35-0.6 s a process; 11 s the first time on a machine): on scratch arrays, so nothing is
-        # kept; level attitudes, so no 0/0 even where the laws run interpreted
-        scratch = np.zeros(X_SIZE)
-        scratch[laws.X_QUAT] = scratch[laws.X_SPQUAT] = 1.0
-        self._fn(parameters, np.zeros(S_SIZE), scratch, np.zeros(Y_SIZE))
-        level = np.zeros(13)
-        level[6] = 1.0
-        three, four = np.zeros(3), np.zeros(4)
-        self._sample(parameters, np.zeros(S_SIZE), scratch, np.zeros(Y_SIZE), three, three, four, level[6:10], four,
-                     level, level, 0.5)  # fmt: skip
+        # (the flights sample through laws.cascade_sample, which the cascade compiles or loads at its
+        # construction; step and sample, its fallbacks, load at their first call)
 
     def window_storage(self, window: float) -> WindowStorage:
         """The residues' window (2 channels, ``laws.WINDOW_CAPACITY`` samples each) in the workspace,
