@@ -15,7 +15,7 @@ from controllers.indi import (
     laws,
 )
 from controllers.nmpc import NMPCSolution, QuadrotorNMPC
-from testbed.core import Measurement
+from testbed.core import Measurement, StackedChannels
 from testbed.core.quadrotor_params import QuadrotorParams
 
 
@@ -98,6 +98,8 @@ class NmpcStage:
         self._shift_elapsed = config.warm_start == "elapsed"
         self._attitude, self._states = config.nmpc_attitude, config.nmpc_states
         self._delayed = _DelayedStates(config.nmpc_delay_samples) if config.nmpc_states == "delayed" else None
+        self._stacked_layout: object = None  # the channel layout _stacked_index gathers from
+        self._stacked_index = np.zeros(0, dtype=np.int64)
         self.solution: NMPCSolution | None = None
         self.t_solved = 0.0
         self.failures = 0
@@ -117,7 +119,22 @@ class NmpcStage:
         """The 13-state the NMPC starts from (CascadeConfig.nmpc_states, .nmpc_attitude)."""
         if self._delayed is not None:
             return self._delayed(measurement, self._attitude)
+        channels = measurement.raw if self._states == "raw" else measurement.filtered
+        if type(channels) is StackedChannels and self._attitude == "measured":
+            return self._stacked_state(channels)
         return _state_from(measurement, self._attitude, self._states)
+
+    def _stacked_state(self, channels: StackedChannels) -> np.ndarray:
+        """:func:`_state_from` of a measurement the compiled segment made, in one gather from its
+        stacked readings (the quaternion of filtered states made unit as :func:`_unit` does)."""
+        if channels.slices is not self._stacked_layout:
+            parts = [channels.slices[name] for name in ("position", "velocity", "attitude", "gyro")]
+            self._stacked_index = np.concatenate([np.arange(sl.start, sl.stop) for sl in parts])
+            self._stacked_layout = channels.slices
+        x = channels.stacked[self._stacked_index]
+        if self._states == "filtered":
+            x[6:10] = _unit(x[6:10])
+        return x
 
     def solve(self, t: float, x0: np.ndarray, reference, *, rate_bound=None, u_bounds=None) -> NMPCSolution:
         x_ref, u_ref = reference.horizon(t, self._dt, self._n)

@@ -182,3 +182,29 @@ def test_a_shift_of_an_all_zero_plan_gives_nan_quaternions_as_numpy_not_an_error
     layout = Layout.build(N)
     xs = layout.unpack(PlanShift(layout)(np.zeros(layout.nw), 0.3))[0]
     assert np.isnan(xs[:, 6:10]).all() and not np.isnan(np.delete(xs, np.s_[6:10], axis=1)).any()
+
+
+@pytest.mark.parametrize("states", ["filtered", "raw"])
+def test_the_nmpc_state_from_stacked_readings_is_the_one_from_their_dicts(states):
+    """NmpcStage.state on a measurement the compiled segment made (testbed.core.StackedChannels: one
+    gather) against the same readings as dicts (_state_from): the same bits, the filtered
+    quaternion made unit alike; the specific-force attitude takes the dicts' path."""
+    from controllers.nmpc_stage import NmpcStage
+    from testbed.core import StackedChannels
+    from testbed.core.quadrotor_params import QuadrotorParams
+
+    rng = np.random.default_rng(4)
+    slices = {"accelerometer": slice(0, 3), "gyro": slice(3, 6), "attitude": slice(6, 10),
+              "rotor_speed": slice(10, 14), "position": slice(14, 17), "velocity": slice(17, 20)}  # fmt: skip
+    stage = NmpcStage(QuadrotorParams(), CascadeConfig(nmpc_states=states))
+    tilted = NmpcStage(QuadrotorParams(), CascadeConfig(nmpc_states=states, nmpc_attitude="specific_force"))
+    for _ in range(50):
+        raw, filtered = rng.normal(0.0, 2.0, 20), rng.normal(0.0, 2.0, 20)
+        stacked = Measurement(0.1, StackedChannels(raw, slices), StackedChannels(filtered, slices))
+        eager = Measurement(0.1, dict(stacked.raw.items()), dict(stacked.filtered.items()))
+        got = stage.state(stacked)
+        np.testing.assert_array_equal(got, _state_from(eager, "measured", states))
+        assert got.shape == (13,) and not np.shares_memory(got, raw) and not np.shares_memory(got, filtered)
+        np.testing.assert_array_equal(tilted.state(stacked), _state_from(eager, "specific_force", states))
+    if states == "filtered":
+        assert np.linalg.norm(got[6:10]) == pytest.approx(1.0, abs=1e-15)
