@@ -121,6 +121,36 @@ def test_a_window_in_given_storage_says_when_it_is_full():
     assert window.push(0.35, 9.0) == 9.0  # a larger value clears the deque: room again
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["interpreted", "compiled"])
+def test_a_ring_that_wrapped_grows_in_order(compiled):
+    """A deque laid around the end of its ring (its front moved on by evictions) when it outgrows
+    it: after the growth the suprema still match the brute force (a re-layout out of order would not)."""
+    window = SlidingWindowMax(window=0.05, compiled=compiled)
+    times, values = [], []
+    for k in range(90):  # a falling run: 5 samples a window, evicted in turn; then 50 a window
+        t, v = (0.01 * k if k < 30 else 0.3 + 0.001 * (k - 30)), 1000.0 - k
+        times.append(t)
+        values.append(v)
+        got = window.push(t, v)
+        inside = [x for tx, x in zip(times, values) if t - tx < 0.05 - 1e-9]
+        assert got == max(inside), k
+    assert window._ring.shape[2] > 8  # it grew
+
+
+def test_equal_samples_take_one_place_and_the_open_end_is_open():
+    from controllers.sliding_window import WindowStorage
+
+    storage = WindowStorage(np.zeros((1, 2, 2)), np.zeros((1, 2)), np.zeros(3), fixed=True)
+    window = SlidingWindowMax(window=1.0, storage=storage)
+    for k in range(5):  # the same value again pops its twin: no room needed
+        assert window.push(0.01 * k, 2.0) == 2.0
+    edge = SlidingWindowMax(window=1.0)
+    edge.push(1e-9, 5.0)
+    assert edge.push(1.0, 1.0) == 1.0  # 1e-9 is exactly the open end 1.0 - 1.0 + 1e-9: out
+    with pytest.raises(TestbedError, match="of 2 channels given storage of 1"):
+        SlidingWindowMax(window=1.0, channels=2, storage=storage)
+
+
 def test_sliding_window_at_250_hz_spans_eight_samples_and_resets():
     swm = SlidingWindowMax(window=0.03)
     swm.push(0.0, 10.0)
@@ -129,10 +159,11 @@ def test_sliding_window_at_250_hz_spans_eight_samples_and_resets():
     assert swm.push(8 * 0.004, 1.0) == 1.0  # 0.032 s old: gone
     swm.reset()
     assert swm.value == 0.0
+    assert swm.push(0.001, 3.0) == 3.0  # before the last time of before the reset: a new window
     with pytest.raises(TestbedError):
-        swm.push(0.0, np.nan)
+        swm.push(0.002, np.nan)
     swm.push(1.0, 0.0)
-    with pytest.raises(TestbedError, match="back"):
+    with pytest.raises(TestbedError, match="back from 1.0 to 0.5 s"):
         swm.push(0.5, 0.0)
 
 
