@@ -231,7 +231,8 @@ class _IndiCascade:
         )  # fmt: skip
         if code != TICK_NEW:
             return None
-        self._record_residues(np.array((t,)), row[None])
+        if not self._residues_in_tick:
+            self._record_residues(np.array((t,)), row[None])
         return self._sample_command.copy(), self._row_info(row)
 
     def _warm_cascade_sample(self) -> None:
@@ -297,8 +298,12 @@ class _IndiCascade:
 
     _info_spec = _SAMPLE_INFO  # where each info key of an exact-path sample sits in a segment row, in order
 
+    # True where the compiled samples' residues need no Python call (none kept, or the tick keeps them)
+    _residues_in_tick = True
+
     def _record_residues(self, times: np.ndarray, rows: np.ndarray) -> None:
-        """The residues of the compiled segment's samples at ``times`` (k,) [s], rows (k, laws.ROW_SIZE)."""
+        """The residues of the compiled samples at ``times`` (k,) [s], rows (k, laws.ROW_SIZE), handed to
+        the Python objects that keep them (called where :attr:`_residues_in_tick` is False)."""
 
     # --- the compiled segment (testbed/core/compiled_steps.py) ------------------------------
     _SEGMENT_CHANNELS = ("accelerometer", "gyro", "rotor_speed", "attitude")  # the order of laws.W_CHANNELS
@@ -335,7 +340,8 @@ class _IndiCascade:
         command held; -> (that command, None: the log takes the rows' :meth:`_info_columns`)."""
         self._tick += calls
         if rows.shape[0]:
-            self._record_residues(times, rows)
+            if not self._residues_in_tick:
+                self._record_residues(times, rows)
             last = rows[-1]
             self._command = Command(last[native.Y["omega"]].copy(), self._row_info(last))
         return self._command, None
@@ -380,10 +386,10 @@ class TightlyCoupledController(_IndiCascade):
         window = config.tightening.window
         # the residues' window in the fused tick's workspace, where the compiled sample pushes into it,
         # if it holds every sample the window can span (one an INDI period)
-        self._window_in_tick = (
+        self._residues_in_tick = (
             self.native is not None and math.ceil(window / config.indi_period) + 2 <= laws.WINDOW_CAPACITY
         )
-        storage = self.native.window_storage(window) if self._window_in_tick else None
+        storage = self.native.window_storage(window) if self._residues_in_tick else None
         self.tightener = ConstraintTightener(params, config.tightening, storage=storage)
         self._sets_info: dict = {}  # the last sets' info (none before the first solve)
 
@@ -430,8 +436,7 @@ class TightlyCoupledController(_IndiCascade):
     )
 
     def _record_residues(self, times: np.ndarray, rows: np.ndarray) -> None:
-        if not self._window_in_tick:  # (else the compiled sample pushed them)
-            self.tightener.update_many(times, rows[:, laws.Y_TAU_RES : laws.Y_U_RES + 1])  # (τ_res, u_res) adjacent
+        self.tightener.update_many(times, rows[:, laws.Y_TAU_RES : laws.Y_U_RES + 1])  # (τ_res, u_res) adjacent
 
     def _residue_info(self, t: float, tau_res: float, u_res: float, triggered: bool | None) -> dict:
         """Record the residues (41)-(42) of the sample at t; -> their info and the current sets'."""

@@ -96,7 +96,7 @@ def test_the_residues_window_in_the_tick_or_in_python_keeps_the_bits(window, mon
     config = CascadeConfig(tightening=TighteningConfig(window=window))
     flown = [TightlyCoupledController(scenario.controller_params, config) for _ in range(2)]
     in_tick = window == 0.03
-    assert flown[0]._window_in_tick is in_tick
+    assert flown[0]._residues_in_tick is in_tick
     window_state = flown[0].tightener._windows._state
     assert np.shares_memory(window_state, flown[0].native.workspace) is in_tick
     python, _ = _fly(scenario, flown[0], monkeypatch, compiled=False, duration=3.0)

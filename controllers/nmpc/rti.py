@@ -336,7 +336,7 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
         self._resolvers: dict[str, tuple] = {}  # HPIPM mode -> bound step function, built on first use
         if self._ocp is None:  # casadi's conic layer: every solve takes the general path
             self._warm_general_path()
-        if self._ocp is not None:  # the warm solves' problem in one compiled pass (rti_problem)
+        else:  # the solves' problem in one compiled pass (rti_problem)
             from controllers.nmpc import rti_problem  # here: the wing's solvers import this module, not numba
 
             self._prepared = rti_problem.prepared
@@ -381,8 +381,8 @@ class QuadrotorNMPC(OcpQpUser, NMPCSolverBase):
         arrays = None if ocp is None else self._usual_arrays(x0, x_ref, u_ref, rate_bound, u_bounds)
         if arrays is not None:
             x0, x_ref, u_ref, rate, u_lo, u_hi = arrays
-            stages = 1.0 if elapsed is None or self._w is None else float(elapsed) / self.config.dt
             cold = self._w is None
+            stages = 1.0 if elapsed is None or cold else float(elapsed) / self.config.dt
             plan = self._cold_guess(x0, u_ref, u_lo, u_hi) if cold else self._w
             code = self._prepared(
                 x0, x_ref, u_ref, u_lo.reshape(-1, NU), u_hi.reshape(-1, NU), rate,
